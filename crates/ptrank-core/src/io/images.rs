@@ -1,0 +1,82 @@
+//! Demonstrations stored as folders of image frames.
+
+use std::path::{Path, PathBuf};
+
+use ndarray::Array2;
+
+use super::{ReadOptions, extension, natural_sort_paths, table};
+use crate::{Error, Result, Trajectory};
+
+/// True for `.png`, `.jpg` and `.jpeg` files.
+pub fn is_image(path: &Path) -> bool {
+    matches!(extension(path).as_deref(), Some("png" | "jpg" | "jpeg"))
+}
+
+/// True when `dir` holds at least one image file.
+pub fn has_images(dir: &Path) -> bool {
+    std::fs::read_dir(dir)
+        .map(|entries| entries.flatten().any(|e| e.path().is_file() && is_image(&e.path())))
+        .unwrap_or(false)
+}
+
+/// Reads one demonstration: the frames of `dir` in natural name order, scaled to `[0, 1]`.
+///
+/// Gray frames give observations of shape `[H, W]`; colour frames are converted to gray (Rec. 709
+/// luma, as the `image` crate does) unless `options.keep_color`, which gives `[H, W, 3]`. A
+/// `poses.csv` beside the frames (header row, one numeric row per frame) is read as poses; any
+/// other file is ignored.
+pub fn read_frame_folder(dir: &Path, options: &ReadOptions) -> Result<Trajectory> {
+    let mut frames: Vec<PathBuf> = std::fs::read_dir(dir)
+        .map_err(|e| Error::io(dir, e))?
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.is_file() && is_image(p))
+        .collect();
+    natural_sort_paths(&mut frames);
+    if frames.len() < 2 {
+        return Err(Error::format(
+            dir,
+            format!("holds {} frame; a demonstration needs at least 2", frames.len()),
+        ));
+    }
+    let mut shape: Option<Vec<usize>> = None;
+    let mut data: Vec<f32> = Vec::new();
+    for frame in &frames {
+        let img = image::open(frame).map_err(|e| Error::format(frame, format!("cannot decode image: {e}")))?;
+        let (w, h) = (img.width() as usize, img.height() as usize);
+        let color = options.keep_color && img.color().has_color();
+        let (this_shape, pixels) = if color {
+            (vec![h, w, 3], img.to_rgb32f().into_raw())
+        } else {
+            (vec![h, w], img.to_luma32f().into_raw())
+        };
+        match &shape {
+            None => shape = Some(this_shape),
+            Some(s) if *s != this_shape => {
+                return Err(Error::format(
+                    frame,
+                    format!("frame is {this_shape:?} but earlier frames in this folder are {s:?}"),
+                ));
+            }
+            Some(_) => {}
+        }
+        data.extend(pixels.into_iter().map(|v| v.clamp(0.0, 1.0)));
+    }
+    let shape = shape.unwrap_or_default();
+    let dim: usize = shape.iter().product();
+    let obs = Array2::from_shape_vec((frames.len(), dim), data)
+        .map_err(|e| Error::format(dir, format!("internal shape error: {e}")))?;
+    let traj = Trajectory::new(obs, shape).map_err(|e| e.in_file(dir))?;
+    let poses_path = dir.join("poses.csv");
+    if poses_path.is_file() {
+        // Poses are optional extras: a malformed poses.csv is ignored, never fatal.
+        if let Ok(poses) = table::read_numeric_csv(&poses_path) {
+            let poses = poses.mapv(f64::from);
+            return match traj.clone().with_poses(poses) {
+                Ok(t) => Ok(t),
+                Err(_) => Ok(traj),
+            };
+        }
+    }
+    Ok(traj)
+}

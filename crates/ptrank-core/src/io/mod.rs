@@ -1,0 +1,154 @@
+//! Reading and writing demonstrations, comparisons and rewards.
+//!
+//! Every path that takes demonstrations accepts (ARCHITECTURE.md, "Data"):
+//! 1. a folder with one sub-folder of PNG/JPEG frames per demonstration ([`images`]), or one CSV
+//!    file per demonstration ([`table`]); a single `.csv` file is one demonstration;
+//! 2. a ptrank `.npz` (`obs`, `lengths`, optional `poses`, `rewards`, `actions`) ([`npz`]);
+//! 3. a legacy `imitation` `.npz` (`obs`, `acts`, `indices`, optional `rews`) ([`npz`]).
+//!
+//! Errors name the file and the problem in one line. Writers never leave half-written output:
+//! they write a temporary file beside the target and rename it ([`atomic`]).
+
+pub mod atomic;
+pub mod images;
+pub mod npz;
+pub mod rewards;
+pub mod table;
+
+use std::path::Path;
+
+use crate::{Demonstrations, Error, Result};
+
+pub use atomic::{write_dir_atomically, write_file_atomically};
+pub use rewards::{RewardRow, TruthRow, read_truth_csv, write_reward_csv};
+
+/// How to read demonstrations.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct ReadOptions {
+    /// Keep RGB frames as three channels (`[H, W, 3]`) instead of converting them to gray.
+    pub keep_color: bool,
+}
+
+/// Reads demonstrations from any supported path (see the module docs).
+pub fn read_demonstrations(path: &Path, options: &ReadOptions) -> Result<Demonstrations> {
+    let meta = std::fs::metadata(path).map_err(|e| {
+        if e.kind() == std::io::ErrorKind::NotFound {
+            Error::format(path, "no such file or folder")
+        } else {
+            Error::io(path, e)
+        }
+    })?;
+    if meta.is_dir() {
+        return read_folder(path, options);
+    }
+    match extension(path).as_deref() {
+        Some("npz") => npz::read_npz(path),
+        Some("csv") => {
+            let traj = table::read_csv_trajectory(path)?;
+            Demonstrations::new(vec![traj]).map_err(|e| e.in_file(path))
+        }
+        _ => Err(Error::format(path, "unsupported file: expected a folder, a `.npz` or a `.csv`")),
+    }
+}
+
+fn read_folder(dir: &Path, options: &ReadOptions) -> Result<Demonstrations> {
+    let mut subdirs = Vec::new();
+    let mut csvs = Vec::new();
+    let mut images_here = 0usize;
+    for entry in std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))? {
+        let entry = entry.map_err(|e| Error::io(dir, e))?;
+        let p = entry.path();
+        if p.is_dir() {
+            subdirs.push(p);
+        } else if extension(&p).as_deref() == Some("csv") {
+            csvs.push(p);
+        } else if images::is_image(&p) {
+            images_here += 1;
+        }
+    }
+    natural_sort_paths(&mut subdirs);
+    natural_sort_paths(&mut csvs);
+    let frame_dirs: Vec<_> = subdirs.into_iter().filter(|d| images::has_images(d)).collect();
+    let trajectories = match (frame_dirs.is_empty(), csvs.is_empty()) {
+        (false, _) => frame_dirs
+            .iter()
+            .map(|d| images::read_frame_folder(d, options))
+            .collect::<Result<Vec<_>>>()?,
+        (true, false) => csvs.iter().map(|p| table::read_csv_trajectory(p)).collect::<Result<Vec<_>>>()?,
+        (true, true) if images_here > 0 => {
+            return Err(Error::format(
+                dir,
+                "holds image frames directly: put each demonstration's frames in a sub-folder of its own",
+            ));
+        }
+        (true, true) => {
+            return Err(Error::format(
+                dir,
+                "no demonstrations found: expected one sub-folder of PNG/JPEG frames per demonstration, or one CSV file per demonstration",
+            ));
+        }
+    };
+    Demonstrations::new(trajectories).map_err(|e| e.in_file(dir))
+}
+
+/// Lower-case extension of `path`.
+pub(crate) fn extension(path: &Path) -> Option<String> {
+    path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase)
+}
+
+/// Sorts paths by file name in natural order (`frame2` before `frame10`).
+pub fn natural_sort_paths(paths: &mut [std::path::PathBuf]) {
+    paths.sort_by(|a, b| {
+        let na = a.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        let nb = b.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        natural_cmp(&na, &nb)
+    });
+}
+
+/// Compares strings treating runs of digits as numbers.
+pub fn natural_cmp(a: &str, b: &str) -> std::cmp::Ordering {
+    use std::cmp::Ordering;
+    let (mut a, mut b) = (a.as_bytes(), b.as_bytes());
+    loop {
+        match (a.first(), b.first()) {
+            (None, None) => return Ordering::Equal,
+            (None, Some(_)) => return Ordering::Less,
+            (Some(_), None) => return Ordering::Greater,
+            (Some(x), Some(y)) if x.is_ascii_digit() && y.is_ascii_digit() => {
+                let da = a.iter().take_while(|c| c.is_ascii_digit()).count();
+                let db = b.iter().take_while(|c| c.is_ascii_digit()).count();
+                let (na, nb) = (trim_zeros(&a[..da]), trim_zeros(&b[..db]));
+                let ord = na.len().cmp(&nb.len()).then_with(|| na.cmp(nb)).then(da.cmp(&db));
+                if ord != Ordering::Equal {
+                    return ord;
+                }
+                a = &a[da..];
+                b = &b[db..];
+            }
+            (Some(x), Some(y)) => {
+                if x != y {
+                    return x.cmp(y);
+                }
+                a = &a[1..];
+                b = &b[1..];
+            }
+        }
+    }
+}
+
+fn trim_zeros(d: &[u8]) -> &[u8] {
+    let k = d.iter().take_while(|&&c| c == b'0').count();
+    &d[k..]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn natural_order() {
+        let mut v = vec!["f10.png", "f2.png", "f1.png", "f02.png", "g1.png"];
+        v.sort_by(|a, b| natural_cmp(a, b));
+        assert_eq!(v, vec!["f1.png", "f2.png", "f02.png", "f10.png", "g1.png"]);
+    }
+}

@@ -1,0 +1,256 @@
+//! `.npz` demonstrations: ptrank's layout and imitation's legacy layout.
+//!
+//! ptrank layout: `obs` `[T_total, ...obs_shape]` and `lengths` `[n_demos]` (integers summing to
+//! `T_total`); optional `poses` `[T_total, k]`, `rewards` `[T_total]`, `actions`
+//! `[T_total, ...]`.
+//!
+//! imitation's legacy layout (`imitation.data.types.save` before its HuggingFace format): `obs`
+//! holds `len(acts_k) + 1` rows per trajectory, `acts` and `rews` one per transition, `indices`
+//! the split points of `acts` (`n_demos − 1` of them). Pickled object arrays (`infos`,
+//! `terminal`) are never read.
+
+use std::fs::File;
+use std::path::Path;
+
+use ndarray::{Array1, Array2, ArrayD, Axis, IxDyn};
+use ndarray_npy::{NpzReader, NpzWriter, ReadNpzError};
+
+use super::atomic::write_file_atomically;
+use crate::{Demonstrations, Error, Result, Trajectory};
+
+type Npz = NpzReader<File>;
+
+fn open(path: &Path) -> Result<Npz> {
+    let file = File::open(path).map_err(|e| Error::io(path, e))?;
+    NpzReader::new(file).map_err(|e| Error::format(path, format!("not a readable .npz archive ({e})")))
+}
+
+fn names(npz: &mut Npz, path: &Path) -> Result<Vec<String>> {
+    npz.names().map_err(|e| Error::format(path, format!("corrupt .npz archive ({e})")))
+}
+
+/// Reads a float array in any of float32, float64 or uint8 (scaled to `[0, 1]`).
+fn read_float(npz: &mut Npz, path: &Path, key: &str) -> Result<ArrayD<f32>> {
+    let first = match npz.by_name::<_, IxDyn>(key) {
+        Ok(a) => return Ok(a),
+        Err(e) => e,
+    };
+    if let Ok(a) = npz.by_name::<ndarray::OwnedRepr<f64>, IxDyn>(key) {
+        return Ok(a.mapv(|v| v as f32));
+    }
+    if let Ok(a) = npz.by_name::<ndarray::OwnedRepr<u8>, IxDyn>(key) {
+        return Ok(a.mapv(|v| f32::from(v) / 255.0));
+    }
+    Err(npy_error(path, key, first, "float32, float64 or uint8"))
+}
+
+fn read_ints(npz: &mut Npz, path: &Path, key: &str) -> Result<Vec<i64>> {
+    let first = match npz.by_name::<ndarray::OwnedRepr<i64>, ndarray::Ix1>(key) {
+        Ok(a) => return Ok(a.to_vec()),
+        Err(e) => e,
+    };
+    if let Ok(a) = npz.by_name::<ndarray::OwnedRepr<i32>, ndarray::Ix1>(key) {
+        return Ok(a.iter().map(|&v| i64::from(v)).collect());
+    }
+    if let Ok(a) = npz.by_name::<ndarray::OwnedRepr<u64>, ndarray::Ix1>(key) {
+        return a
+            .iter()
+            .map(|&v| i64::try_from(v).map_err(|_| Error::format(path, format!("`{key}` holds a value too large"))))
+            .collect();
+    }
+    if let Ok(a) = npz.by_name::<ndarray::OwnedRepr<u32>, ndarray::Ix1>(key) {
+        return Ok(a.iter().map(|&v| i64::from(v)).collect());
+    }
+    Err(npy_error(path, key, first, "a 1-D integer array"))
+}
+
+fn npy_error(path: &Path, key: &str, e: ReadNpzError, expected: &str) -> Error {
+    use ndarray_npy::ReadNpyError as N;
+    let detail = match &e {
+        ReadNpzError::Npy(N::WrongDescriptor(d)) => format!("has dtype {d}, expected {expected}"),
+        ReadNpzError::Npy(N::WrongNdim(want, got)) => {
+            format!("has {got} dimensions, expected {}", want.map_or("any".into(), |w| w.to_string()))
+        }
+        ReadNpzError::Npy(N::MissingData) => "is truncated".into(),
+        other => format!("cannot be read ({other})"),
+    };
+    Error::format(path, format!("array `{key}` {detail}"))
+}
+
+/// Reads either `.npz` layout, told apart by `lengths` (ptrank) or `indices` (imitation).
+pub fn read_npz(path: &Path) -> Result<Demonstrations> {
+    let mut npz = open(path)?;
+    let keys = names(&mut npz, path)?;
+    let has = |k: &str| keys.iter().any(|n| n == k);
+    if !has("obs") {
+        return Err(Error::format(path, "no `obs` array (expected ptrank's `obs` + `lengths`, or imitation's `obs` + `indices`)"));
+    }
+    if has("lengths") {
+        read_ptrank(&mut npz, path, &has)
+    } else if has("indices") {
+        read_imitation(&mut npz, path, &has)
+    } else {
+        Err(Error::format(
+            path,
+            "no `lengths` array: ptrank's .npz layout needs `lengths` (frames per demonstration) beside `obs`",
+        ))
+    }
+}
+
+fn flatten_rows(a: ArrayD<f32>, path: &Path, key: &str) -> Result<(Array2<f32>, Vec<usize>)> {
+    let shape = a.shape().to_vec();
+    if shape.is_empty() {
+        return Err(Error::format(path, format!("`{key}` is a scalar; expected one row per frame")));
+    }
+    let rows = shape[0];
+    let inner: Vec<usize> = if shape.len() == 1 { vec![1] } else { shape[1..].to_vec() };
+    let dim: usize = inner.iter().product();
+    let flat = a
+        .as_standard_layout()
+        .into_owned()
+        .into_shape_with_order((rows, dim))
+        .map_err(|e| Error::format(path, format!("`{key}`: {e}")))?;
+    Ok((flat, inner))
+}
+
+fn split_lengths(lengths: &[i64], total: usize, path: &Path) -> Result<Vec<usize>> {
+    let mut out = Vec::with_capacity(lengths.len());
+    for (i, &l) in lengths.iter().enumerate() {
+        if l < 0 {
+            return Err(Error::format(path, format!("`lengths[{i}]` is negative ({l})")));
+        }
+        out.push(l as usize);
+    }
+    let sum: usize = out.iter().sum();
+    if out.is_empty() {
+        return Err(Error::format(path, "`lengths` is empty: no demonstrations"));
+    }
+    if sum != total {
+        return Err(Error::format(
+            path,
+            format!("`lengths` sum to {sum} but `obs` has {total} rows"),
+        ));
+    }
+    Ok(out)
+}
+
+fn read_ptrank(npz: &mut Npz, path: &Path, has: &dyn Fn(&str) -> bool) -> Result<Demonstrations> {
+    let (obs, shape) = flatten_rows(read_float(npz, path, "obs")?, path, "obs")?;
+    let lengths = split_lengths(&read_ints(npz, path, "lengths")?, obs.nrows(), path)?;
+    let total = obs.nrows();
+    let per_frame = |npz: &mut Npz, key: &str| -> Result<Option<Array2<f32>>> {
+        if !has(key) {
+            return Ok(None);
+        }
+        let (a, _) = flatten_rows(read_float(npz, path, key)?, path, key)?;
+        if a.nrows() != total {
+            return Err(Error::format(path, format!("`{key}` has {} rows but `obs` has {total}", a.nrows())));
+        }
+        Ok(Some(a))
+    };
+    let poses = per_frame(npz, "poses")?;
+    let rewards = per_frame(npz, "rewards")?;
+    let actions = per_frame(npz, "actions")?;
+    let mut trajs = Vec::with_capacity(lengths.len());
+    let mut start = 0;
+    for (i, &len) in lengths.iter().enumerate() {
+        let rows = ndarray::s![start..start + len, ..];
+        let label = |e: Error| Error::format(path, format!("demonstration {i}: {e}"));
+        let mut t = Trajectory::new(obs.slice(rows).to_owned(), shape.clone()).map_err(label)?;
+        if let Some(p) = &poses {
+            t = t.with_poses(p.slice(rows).mapv(f64::from)).map_err(label)?;
+        }
+        if let Some(r) = &rewards {
+            t = t.with_rewards(r.slice(rows).column(0).mapv(f64::from)).map_err(label)?;
+        }
+        if let Some(a) = &actions {
+            t = t.with_actions(a.slice(rows).to_owned()).map_err(label)?;
+        }
+        trajs.push(t);
+        start += len;
+    }
+    Demonstrations::new(trajs).map_err(|e| e.in_file(path))
+}
+
+fn read_imitation(npz: &mut Npz, path: &Path, has: &dyn Fn(&str) -> bool) -> Result<Demonstrations> {
+    let (obs, shape) = flatten_rows(read_float(npz, path, "obs")?, path, "obs")?;
+    let indices = read_ints(npz, path, "indices")?;
+    let n = indices.len() + 1;
+    if obs.nrows() < n {
+        return Err(Error::format(path, format!("`obs` has {} rows, fewer than the {n} trajectories `indices` implies", obs.nrows())));
+    }
+    // Transition counts per trajectory: obs holds one extra row per trajectory.
+    let transitions = obs.nrows() - n;
+    let mut bounds = Vec::with_capacity(n + 1);
+    bounds.push(0usize);
+    for (k, &ix) in indices.iter().enumerate() {
+        if ix < 0 || ix as usize > transitions || (ix as usize) < bounds[k] {
+            return Err(Error::format(path, format!("`indices[{k}]` = {ix} is out of order or out of range")));
+        }
+        bounds.push(ix as usize);
+    }
+    bounds.push(transitions);
+    let acts = if has("acts") { Some(flatten_rows(read_float(npz, path, "acts")?, path, "acts")?.0) } else { None };
+    let rews = if has("rews") { Some(flatten_rows(read_float(npz, path, "rews")?, path, "rews")?.0) } else { None };
+    for (key, a) in [("acts", &acts), ("rews", &rews)] {
+        if let Some(a) = a
+            && a.nrows() != transitions
+        {
+            return Err(Error::format(path, format!("`{key}` has {} rows but `obs` implies {transitions} transitions", a.nrows())));
+        }
+    }
+    let mut trajs = Vec::with_capacity(n);
+    for k in 0..n {
+        let (a, b) = (bounds[k], bounds[k + 1]);
+        let label = |e: Error| Error::format(path, format!("trajectory {k}: {e}"));
+        let mut t = Trajectory::new(obs.slice(ndarray::s![a + k..b + k + 1, ..]).to_owned(), shape.clone()).map_err(label)?;
+        if let Some(acts) = &acts {
+            t = t.with_actions(acts.slice(ndarray::s![a..b, ..]).to_owned()).map_err(label)?;
+        }
+        if let Some(rews) = &rews {
+            t = t.with_rewards(rews.slice(ndarray::s![a..b, ..]).column(0).mapv(f64::from)).map_err(label)?;
+        }
+        trajs.push(t);
+    }
+    Demonstrations::new(trajs).map_err(|e| e.in_file(path))
+}
+
+/// Writes `demos` in ptrank's `.npz` layout (compressed), atomically. Optional arrays are written
+/// when every demonstration has them with one row per frame.
+pub fn write_npz(path: &Path, demos: &Demonstrations) -> Result<()> {
+    let trajs = demos.trajectories();
+    let mut obs_shape = vec![demos.total_frames()];
+    obs_shape.extend_from_slice(demos.obs_shape());
+    let obs = demos
+        .stacked_obs()
+        .into_shape_with_order(IxDyn(&obs_shape))
+        .map_err(|e| Error::InvalidData(format!("internal shape error: {e}")))?;
+    let lengths: Array1<i64> = trajs.iter().map(|t| t.len() as i64).collect();
+    let all_frames = |f: &dyn Fn(&Trajectory) -> Option<usize>| trajs.iter().all(|t| f(t) == Some(t.len()));
+    let write_err = |e: ndarray_npy::WriteNpzError| Error::format(path, format!("cannot write .npz: {e}"));
+    write_file_atomically(path, |w| {
+        let mut buf = std::io::Cursor::new(Vec::new());
+        {
+            let mut npz = NpzWriter::new_compressed(&mut buf);
+            npz.add_array("obs", &obs).map_err(write_err)?;
+            npz.add_array("lengths", &lengths).map_err(write_err)?;
+            if all_frames(&|t| t.poses().map(|p| p.nrows())) {
+                let views: Vec<_> = trajs.iter().filter_map(|t| t.poses()).collect();
+                let poses = ndarray::concatenate(Axis(0), &views).map_err(|e| Error::InvalidData(e.to_string()))?;
+                npz.add_array("poses", &poses).map_err(write_err)?;
+            }
+            if all_frames(&|t| t.rewards().map(|r| r.len())) {
+                let views: Vec<_> = trajs.iter().filter_map(|t| t.rewards()).collect();
+                let rewards = ndarray::concatenate(Axis(0), &views).map_err(|e| Error::InvalidData(e.to_string()))?;
+                npz.add_array("rewards", &rewards).map_err(write_err)?;
+            }
+            if all_frames(&|t| t.actions().map(|a| a.nrows())) {
+                let views: Vec<_> = trajs.iter().filter_map(|t| t.actions()).collect();
+                let actions = ndarray::concatenate(Axis(0), &views).map_err(|e| Error::InvalidData(e.to_string()))?;
+                npz.add_array("actions", &actions).map_err(write_err)?;
+            }
+            npz.finish().map_err(write_err)?;
+        }
+        w.write_all(buf.get_ref()).map_err(|e| Error::io(path, e))
+    })
+}

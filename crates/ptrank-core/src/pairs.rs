@@ -1,0 +1,307 @@
+//! Temporal comparisons: the supervision signal of probabilistic temporal ranking.
+//!
+//! Paper, section "Reward inference using temporal observation ranking": pairs of frames
+//! `(t1, t2)` are drawn from one demonstration and labelled `g = 1` when `t2 ≥ t1` — later frames
+//! are assumed better. A [`Comparison`] always reads "is frame `t2` preferred to frame `t1`?".
+
+use std::path::Path;
+
+use rand::{Rng, RngExt};
+use serde::{Deserialize, Serialize};
+
+use crate::{Demonstrations, Error, Result};
+
+/// One labelled comparison inside demonstration `demo`: `g` is true when frame `t2` is preferred
+/// to frame `t1` (likelihood `Bernoulli(sigmoid(r_t2 − r_t1))`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Comparison {
+    /// Demonstration index.
+    pub demo: usize,
+    /// First frame.
+    pub t1: usize,
+    /// Second frame.
+    pub t2: usize,
+    /// True when `t2` is preferred.
+    pub g: bool,
+}
+
+/// A list of comparisons, checked against the demonstrations they refer to.
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub struct Comparisons(Vec<Comparison>);
+
+impl Comparisons {
+    /// Wraps `list` after checking that every frame it names exists in `demos`.
+    pub fn new(list: Vec<Comparison>, demos: &Demonstrations) -> Result<Self> {
+        if list.is_empty() {
+            return Err(Error::InvalidData("no comparisons were given".into()));
+        }
+        for (i, c) in list.iter().enumerate() {
+            let Some(traj) = demos.trajectories().get(c.demo) else {
+                return Err(Error::InvalidData(format!(
+                    "comparison {i} names demonstration {} but there are only {}",
+                    c.demo,
+                    demos.len()
+                )));
+            };
+            let t = traj.len();
+            if c.t1 >= t || c.t2 >= t {
+                return Err(Error::InvalidData(format!(
+                    "comparison {i} names frames ({}, {}) of demonstration {} which has {t} frames",
+                    c.t1, c.t2, c.demo
+                )));
+            }
+        }
+        Ok(Self(list))
+    }
+
+    /// Reads a `demo,t1,t2,g` CSV (header required; `g` is 0 or 1, 1 when `t2` is preferred).
+    pub fn read_csv(path: &Path, demos: &Demonstrations) -> Result<Self> {
+        let mut reader = csv::ReaderBuilder::new()
+            .trim(csv::Trim::All)
+            .from_path(path)
+            .map_err(|e| csv_error(path, e))?;
+        let headers = reader.headers().map_err(|e| csv_error(path, e))?.clone();
+        let want = ["demo", "t1", "t2", "g"];
+        let mut cols = [0usize; 4];
+        for (k, name) in want.iter().enumerate() {
+            cols[k] = headers.iter().position(|h| h == *name).ok_or_else(|| {
+                Error::format(path, format!("missing column `{name}` (expected demo,t1,t2,g)"))
+            })?;
+        }
+        let mut list = Vec::new();
+        for (row, rec) in reader.records().enumerate() {
+            let rec = rec.map_err(|e| csv_error(path, e))?;
+            let field = |k: usize| -> Result<usize> {
+                let text = rec.get(cols[k]).unwrap_or("");
+                text.parse::<usize>().map_err(|_| {
+                    Error::format(
+                        path,
+                        format!("row {}: `{}` = `{text}` is not a non-negative integer", row + 2, want[k]),
+                    )
+                })
+            };
+            let g = field(3)?;
+            if g > 1 {
+                return Err(Error::format(path, format!("row {}: g must be 0 or 1, got {g}", row + 2)));
+            }
+            list.push(Comparison { demo: field(0)?, t1: field(1)?, t2: field(2)?, g: g == 1 });
+        }
+        Self::new(list, demos).map_err(|e| e.in_file(path))
+    }
+
+    /// Number of comparisons.
+    pub fn len(&self) -> usize {
+        self.0.len()
+    }
+
+    /// True when there are none.
+    pub fn is_empty(&self) -> bool {
+        self.0.is_empty()
+    }
+
+    /// Iterates over the comparisons.
+    pub fn iter(&self) -> std::slice::Iter<'_, Comparison> {
+        self.0.iter()
+    }
+
+    /// The comparisons as a slice.
+    pub fn as_slice(&self) -> &[Comparison] {
+        &self.0
+    }
+}
+
+pub(crate) fn csv_error(path: &Path, e: csv::Error) -> Error {
+    match e.kind() {
+        csv::ErrorKind::Io(_) => match e.into_kind() {
+            csv::ErrorKind::Io(io) => Error::io(path, io),
+            _ => Error::format(path, "unreadable CSV"),
+        },
+        csv::ErrorKind::UnequalLengths { pos, expected_len, len } => Error::format(
+            path,
+            format!(
+                "ragged CSV: line {} has {len} fields but the header has {expected_len}",
+                pos.as_ref().map_or(0, |p| p.line())
+            ),
+        ),
+        _ => Error::format(path, format!("unreadable CSV: {e}")),
+    }
+}
+
+/// Draws temporal comparisons from demonstrations, seeded.
+///
+/// Each comparison picks two frames of one demonstration uniformly at random, subject to the
+/// gap and tie policy, and orders them so `t1 ≤ t2` with label `g = 1` (paper eq. for `g`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PairSampler {
+    /// Total number of comparisons; `None` draws 10 per frame (the paper's ultrasound set used
+    /// ~50 000 pairs for ~5 000 images).
+    pub pairs: Option<usize>,
+    /// Smallest allowed `t2 − t1`. With `allow_ties = false` it is at least 1.
+    pub min_gap: usize,
+    /// Allow `t1 = t2` (labelled 1, as the paper's `t2 ≥ t1` rule reads).
+    pub allow_ties: bool,
+    /// Also emit the swapped pair `(t2, t1)` labelled 0, so both classes appear.
+    pub swapped: bool,
+    /// Give every demonstration the same number of comparisons (otherwise proportional to the
+    /// number of frames).
+    pub balanced: bool,
+}
+
+impl Default for PairSampler {
+    fn default() -> Self {
+        Self { pairs: None, min_gap: 1, allow_ties: false, swapped: false, balanced: true }
+    }
+}
+
+impl PairSampler {
+    /// Checks the settings against `demos`.
+    pub fn validate(&self, demos: &Demonstrations) -> Result<()> {
+        if self.pairs == Some(0) {
+            return Err(Error::InvalidConfig("the number of pairs must be at least 1".into()));
+        }
+        let gap = self.effective_gap();
+        for (i, t) in demos.trajectories().iter().enumerate() {
+            if gap >= t.len() {
+                return Err(Error::InvalidConfig(format!(
+                    "minimum gap {gap} cannot be met in demonstration {i}, which has {} frames",
+                    t.len()
+                )));
+            }
+        }
+        Ok(())
+    }
+
+    fn effective_gap(&self) -> usize {
+        if self.allow_ties { self.min_gap } else { self.min_gap.max(1) }
+    }
+
+    /// Number of base comparisons per demonstration (before swapping).
+    fn counts(&self, demos: &Demonstrations) -> Vec<usize> {
+        let total = self.pairs.unwrap_or(10 * demos.total_frames());
+        let n = demos.len();
+        if self.balanced {
+            (0..n).map(|i| total / n + usize::from(i < total % n)).collect()
+        } else {
+            // Largest-remainder apportionment by number of frames.
+            let frames = demos.total_frames() as f64;
+            let quotas: Vec<f64> =
+                demos.trajectories().iter().map(|t| total as f64 * t.len() as f64 / frames).collect();
+            let mut counts: Vec<usize> = quotas.iter().map(|q| q.floor() as usize).collect();
+            let mut order: Vec<usize> = (0..n).collect();
+            order.sort_by(|&a, &b| {
+                let fa = quotas[a] - quotas[a].floor();
+                let fb = quotas[b] - quotas[b].floor();
+                fb.total_cmp(&fa).then(a.cmp(&b))
+            });
+            let missing = total - counts.iter().sum::<usize>();
+            for &i in order.iter().take(missing) {
+                counts[i] += 1;
+            }
+            counts
+        }
+    }
+
+    /// Samples comparisons from `demos`.
+    pub fn sample(&self, demos: &Demonstrations, rng: &mut dyn Rng) -> Result<Comparisons> {
+        self.validate(demos)?;
+        let gap = self.effective_gap();
+        let mut list = Vec::new();
+        for (demo, (traj, count)) in demos.trajectories().iter().zip(self.counts(demos)).enumerate() {
+            let t = traj.len();
+            for _ in 0..count {
+                // Draw the gap's complement directly: t2 − t1 ≥ gap means t1 ∈ [0, t − gap) and
+                // t2 ∈ [t1 + gap, t). Sampling an unordered pair uniformly among admissible ones:
+                // rejection on the ordered pair keeps it uniform and terminates fast since
+                // gap < t.
+                let (t1, t2) = loop {
+                    let a = rng.random_range(0..t);
+                    let b = rng.random_range(0..t);
+                    let (lo, hi) = if a <= b { (a, b) } else { (b, a) };
+                    if hi - lo >= gap {
+                        break (lo, hi);
+                    }
+                };
+                list.push(Comparison { demo, t1, t2, g: true });
+                if self.swapped {
+                    list.push(Comparison { demo, t1: t2, t2: t1, g: false });
+                }
+            }
+        }
+        Comparisons::new(list, demos)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{Trajectory, rng_from_seed};
+    use ndarray::Array2;
+
+    fn demos(lengths: &[usize]) -> Demonstrations {
+        let trajs = lengths
+            .iter()
+            .map(|&t| Trajectory::from_states(Array2::from_shape_fn((t, 1), |(i, _)| i as f32)).unwrap())
+            .collect();
+        Demonstrations::new(trajs).unwrap()
+    }
+
+    #[test]
+    fn labels_follow_time_and_gap_holds() {
+        let d = demos(&[20, 5]);
+        let s = PairSampler { pairs: Some(400), min_gap: 3, ..Default::default() };
+        let c = s.sample(&d, &mut rng_from_seed(1)).unwrap();
+        assert_eq!(c.len(), 400);
+        assert!(c.iter().all(|c| c.g && c.t2 >= c.t1 + 3));
+        // Balanced: 200 per demonstration even though lengths differ.
+        assert_eq!(c.iter().filter(|c| c.demo == 1).count(), 200);
+    }
+
+    #[test]
+    fn swapped_pairs_are_labelled_zero() {
+        let d = demos(&[10]);
+        let s = PairSampler { pairs: Some(50), swapped: true, ..Default::default() };
+        let c = s.sample(&d, &mut rng_from_seed(2)).unwrap();
+        assert_eq!(c.len(), 100);
+        for w in c.as_slice().chunks(2) {
+            assert!(w[0].g && !w[1].g && w[0].t1 == w[1].t2 && w[0].t2 == w[1].t1);
+        }
+    }
+
+    #[test]
+    fn ties_only_when_allowed() {
+        let d = demos(&[3]);
+        let no_ties = PairSampler { pairs: Some(300), min_gap: 0, ..Default::default() };
+        assert!(no_ties.sample(&d, &mut rng_from_seed(3)).unwrap().iter().all(|c| c.t1 < c.t2));
+        let ties = PairSampler { pairs: Some(300), min_gap: 0, allow_ties: true, ..Default::default() };
+        assert!(ties.sample(&d, &mut rng_from_seed(3)).unwrap().iter().any(|c| c.t1 == c.t2));
+    }
+
+    #[test]
+    fn proportional_counts_sum_to_total_and_follow_length() {
+        let d = demos(&[30, 10]);
+        let s = PairSampler { pairs: Some(101), balanced: false, ..Default::default() };
+        let c = s.sample(&d, &mut rng_from_seed(4)).unwrap();
+        assert_eq!(c.len(), 101);
+        assert_eq!(c.iter().filter(|c| c.demo == 0).count(), 76);
+    }
+
+    #[test]
+    fn same_seed_same_pairs_and_bad_settings_refused() {
+        let d = demos(&[15, 15]);
+        let s = PairSampler::default();
+        assert_eq!(s.sample(&d, &mut rng_from_seed(5)).unwrap(), s.sample(&d, &mut rng_from_seed(5)).unwrap());
+        assert_ne!(s.sample(&d, &mut rng_from_seed(5)).unwrap(), s.sample(&d, &mut rng_from_seed(6)).unwrap());
+        assert!(PairSampler { pairs: Some(0), ..Default::default() }.validate(&d).is_err());
+        assert!(PairSampler { min_gap: 15, ..Default::default() }.validate(&d).is_err());
+    }
+
+    #[test]
+    fn comparisons_outside_demos_are_refused() {
+        let d = demos(&[4]);
+        let bad = vec![Comparison { demo: 0, t1: 1, t2: 4, g: true }];
+        assert!(Comparisons::new(bad, &d).is_err());
+        let bad = vec![Comparison { demo: 1, t1: 1, t2: 2, g: true }];
+        assert!(Comparisons::new(bad, &d).is_err());
+    }
+}

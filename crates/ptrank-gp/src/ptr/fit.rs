@@ -1,0 +1,297 @@
+//! ADVI for the PTR model: the loop, its configuration, and the fitted posterior.
+
+use ndarray::{Array1, Array2};
+use ptrank_core::{Control, Observer, Progress};
+use rand::Rng;
+use serde::{Deserialize, Serialize};
+
+use super::model::{Family, FullRankLayout, MeanFieldLayout, PtrElbo, PtrPriors, PtrProblem, arr};
+use crate::optim::{Optimizer, OptimizerKind};
+use crate::{Error, Result};
+
+/// ADVI settings.
+///
+/// PyMC's `pm.fit(method="advi")` is the reference: `adagrad-window` at learning rate 1e-3 for
+/// 10 000 iterations with one Monte Carlo draw (set `optimizer = "adagrad-window"`,
+/// `learning_rate = 1e-3`, `tolerance = 0` to reproduce it). Our default keeps the same
+/// variational family and objective but uses Adam at 0.05 on the lower-variance estimator of
+/// [`PtrElbo`] with the convergence check on, which reaches a higher ELBO in a few hundred
+/// iterations (measured in `docs/PERFORMANCE.md`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct AdviConfig {
+    /// Variational family.
+    pub family: Family,
+    /// Optimiser.
+    pub optimizer: OptimizerKind,
+    /// Learning rate.
+    pub learning_rate: f64,
+    /// Most iterations to run.
+    pub max_iterations: usize,
+    /// Monte Carlo draws of the hyperparameters per iteration.
+    pub mc_samples: usize,
+    /// Gauss–Hermite nodes for the likelihood expectation (mean-field).
+    pub quadrature_nodes: usize,
+    /// Iterations per convergence window.
+    pub window: usize,
+    /// Stop when the mean ELBO of a window changes by less than `tolerance × (|ELBO| + 1)`
+    /// from the previous window; 0 disables early stopping.
+    pub tolerance: f64,
+}
+
+impl Default for AdviConfig {
+    fn default() -> Self {
+        Self {
+            family: Family::MeanField,
+            optimizer: OptimizerKind::Adam,
+            learning_rate: 0.05,
+            max_iterations: 10_000,
+            mc_samples: 1,
+            quadrature_nodes: 20,
+            window: 100,
+            tolerance: 1e-4,
+        }
+    }
+}
+
+impl AdviConfig {
+    /// Checks ranges.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |m: &str| Err(Error::InvalidConfig(m.into()));
+        if !(self.learning_rate > 0.0 && self.learning_rate.is_finite()) {
+            return bad("learning_rate must be positive");
+        }
+        if self.max_iterations == 0 {
+            return bad("max_iterations must be at least 1");
+        }
+        if self.mc_samples == 0 {
+            return bad("mc_samples must be at least 1");
+        }
+        if self.quadrature_nodes < 2 {
+            return bad("quadrature_nodes must be at least 2");
+        }
+        if self.window == 0 {
+            return bad("window must be at least 1");
+        }
+        if !(self.tolerance >= 0.0) {
+            return bad("tolerance must be non-negative");
+        }
+        Ok(())
+    }
+}
+
+/// The covariance of `q(r)`.
+#[derive(Debug, Clone, PartialEq)]
+pub enum RewardCov {
+    /// Mean-field: independent variances.
+    Diagonal(Array1<f64>),
+    /// Full-rank: the dense marginal covariance of `r`.
+    Dense(Array2<f64>),
+}
+
+impl RewardCov {
+    /// Marginal variances.
+    pub fn variances(&self) -> Array1<f64> {
+        match self {
+            RewardCov::Diagonal(v) => v.clone(),
+            RewardCov::Dense(s) => s.diag().to_owned(),
+        }
+    }
+}
+
+/// A fitted PTR posterior over the unique training states.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PtrPosterior {
+    /// The model's kernel and priors.
+    pub priors: PtrPriors,
+    /// Unique training states, `N × d`.
+    pub x: Array2<f64>,
+    /// Variational mean of `log l` and its standard deviation.
+    pub log_lengthscale: (f64, f64),
+    /// Variational means of `log σ²ᵢ`.
+    pub log_noise_mean: Array1<f64>,
+    /// Variational standard deviations of `log σ²ᵢ`.
+    pub log_noise_sd: Array1<f64>,
+    /// Posterior mean rewards `μ` at the training states.
+    pub reward_mean: Array1<f64>,
+    /// Posterior covariance of the training rewards.
+    pub reward_cov: RewardCov,
+    /// ELBO estimate at every iteration.
+    pub elbo_trace: Vec<f64>,
+    /// Whether the convergence check stopped the fit before `max_iterations`.
+    pub converged: bool,
+}
+
+/// Fits the PTR model by ADVI.
+///
+/// The returned parameters are the average over the last convergence window (Polyak averaging),
+/// which removes most of the step-to-step jitter of a stochastic optimiser.
+pub fn fit_ptr(
+    problem: &PtrProblem,
+    priors: &PtrPriors,
+    config: &AdviConfig,
+    rng: &mut dyn Rng,
+    observer: &mut dyn Observer,
+) -> Result<PtrPosterior> {
+    config.validate()?;
+    for p in [priors.lengthscale, priors.noise] {
+        p.validate().map_err(Error::InvalidConfig)?;
+    }
+    let elbo = PtrElbo::new(problem, *priors, config.quadrature_nodes);
+    let n = problem.n();
+    let mut params = initial_params(config.family, n, priors);
+    let mut opt = Optimizer::new(config.optimizer, config.learning_rate, params.len());
+    let mut trace = Vec::with_capacity(config.max_iterations.min(100_000));
+    let mut window_sum = vec![0.0; params.len()];
+    let mut window_count = 0usize;
+    let mut last_avg = params.clone();
+    let mut prev_window_elbo: Option<f64> = None;
+    let mut converged = false;
+    let report_every = (config.max_iterations / 200).max(1);
+    for it in 0..config.max_iterations {
+        let eps = elbo.draw_eps(config.family, config.mc_samples, rng);
+        let (value, grad) = match config.family {
+            Family::MeanField => elbo.mean_field(&params, &eps)?,
+            Family::FullRank => elbo.full_rank(&params, &eps)?,
+        };
+        if !value.is_finite() || grad.iter().any(|g| !g.is_finite()) {
+            return Err(Error::Diverged(format!(
+                "the ELBO became non-finite at iteration {it}; try a smaller learning_rate"
+            )));
+        }
+        trace.push(value);
+        opt.step(&mut params, &grad);
+        for (s, p) in window_sum.iter_mut().zip(&params) {
+            *s += p;
+        }
+        window_count += 1;
+        if window_count == config.window {
+            last_avg = window_sum.iter().map(|s| s / window_count as f64).collect();
+            window_sum.iter_mut().for_each(|s| *s = 0.0);
+            window_count = 0;
+            let start = trace.len() - config.window;
+            let mean = trace[start..].iter().sum::<f64>() / config.window as f64;
+            if let Some(prev) = prev_window_elbo
+                && config.tolerance > 0.0
+                && (mean - prev).abs() < config.tolerance * (mean.abs() + 1.0)
+            {
+                converged = true;
+            }
+            prev_window_elbo = Some(mean);
+        }
+        let stop = if it % report_every == 0 || converged {
+            let values = [("elbo", value)];
+            observer.observe(&Progress { iteration: it + 1, total: config.max_iterations, values: &values })
+        } else {
+            Control::Continue
+        };
+        if converged || stop == Control::Stop {
+            break;
+        }
+    }
+    // Polyak average of the last complete window; a fit shorter than one window keeps its
+    // last iterate.
+    let final_params = if trace.len() >= config.window { last_avg } else { params };
+    observer.finish(&format!(
+        "ADVI {} after {} iterations, ELBO {:.3}",
+        if converged { "converged" } else { "stopped" },
+        trace.len(),
+        trace.last().copied().unwrap_or(f64::NAN)
+    ));
+    Ok(posterior_from(problem, priors, config.family, &final_params, trace, converged))
+}
+
+fn initial_params(family: Family, n: usize, priors: &PtrPriors) -> Vec<f64> {
+    // Start at the prior mode of l (Gamma(α, β): (α − 1)/β, or the mean when α ≤ 1), noise 1
+    // (the HalfCauchy(1) median), rewards 0 with sd 0.5, hyperparameter sds 0.1.
+    let l0 = match priors.lengthscale {
+        crate::Prior::Gamma { shape, rate } if shape > 1.0 => (shape - 1.0) / rate,
+        crate::Prior::Gamma { shape, rate } => shape / rate,
+        crate::Prior::HalfCauchy { scale } => scale,
+        crate::Prior::Normal { mean, .. } => mean.abs().max(1e-3),
+    };
+    let s0 = match priors.noise {
+        crate::Prior::HalfCauchy { scale } => scale,
+        crate::Prior::Gamma { shape, rate } => shape / rate,
+        crate::Prior::Normal { mean, .. } => mean.abs().max(1e-3),
+    };
+    let (sd_hyper, sd_r) = (0.1f64, 0.5f64);
+    match family {
+        Family::MeanField => {
+            let lay = MeanFieldLayout { n };
+            let mut p = vec![0.0; lay.len()];
+            p[MeanFieldLayout::M_L] = l0.ln();
+            p[MeanFieldLayout::W_L] = sd_hyper.ln();
+            p[lay.m_s()].iter_mut().for_each(|v| *v = s0.ln());
+            p[lay.w_s()].iter_mut().for_each(|v| *v = sd_hyper.ln());
+            p[lay.w_r()].iter_mut().for_each(|v| *v = sd_r.ln());
+            p
+        }
+        Family::FullRank => {
+            let lay = FullRankLayout { n };
+            let mut p = vec![0.0; lay.len()];
+            p[0] = l0.ln();
+            for i in 0..n {
+                p[1 + i] = s0.ln();
+            }
+            for i in 0..lay.dim() {
+                p[lay.l(i, i)] = if i <= n { sd_hyper.ln() } else { sd_r.ln() };
+            }
+            p
+        }
+    }
+}
+
+fn posterior_from(
+    problem: &PtrProblem,
+    priors: &PtrPriors,
+    family: Family,
+    p: &[f64],
+    elbo_trace: Vec<f64>,
+    converged: bool,
+) -> PtrPosterior {
+    let n = problem.n();
+    match family {
+        Family::MeanField => {
+            let lay = MeanFieldLayout { n };
+            PtrPosterior {
+                priors: *priors,
+                x: problem.x.clone(),
+                log_lengthscale: (p[MeanFieldLayout::M_L], p[MeanFieldLayout::W_L].exp()),
+                log_noise_mean: arr(&p[lay.m_s()]),
+                log_noise_sd: p[lay.w_s()].iter().map(|w| w.exp()).collect(),
+                reward_mean: arr(&p[lay.mu()]),
+                reward_cov: RewardCov::Diagonal(p[lay.w_r()].iter().map(|w| (2.0 * w).exp()).collect()),
+                elbo_trace,
+                converged,
+            }
+        }
+        Family::FullRank => {
+            let lay = FullRankLayout { n };
+            let d = lay.dim();
+            let l = |i: usize, j: usize| {
+                if j > i {
+                    0.0
+                } else if i == j {
+                    p[lay.l(i, i)].exp()
+                } else {
+                    p[lay.l(i, j)]
+                }
+            };
+            // Marginal covariance of z: L Lᵀ.
+            let cov = |a: usize, b: usize| (0..d).map(|k| l(a, k) * l(b, k)).sum::<f64>();
+            let r_cov = Array2::from_shape_fn((n, n), |(i, j)| cov(n + 1 + i, n + 1 + j));
+            PtrPosterior {
+                priors: *priors,
+                x: problem.x.clone(),
+                log_lengthscale: (p[0], cov(0, 0).sqrt()),
+                log_noise_mean: arr(&p[1..=n]),
+                log_noise_sd: (0..n).map(|i| cov(1 + i, 1 + i).sqrt()).collect(),
+                reward_mean: arr(&p[n + 1..d]),
+                reward_cov: RewardCov::Dense(r_cov),
+                elbo_trace,
+                converged,
+            }
+        }
+    }
+}

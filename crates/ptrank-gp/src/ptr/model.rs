@@ -1,0 +1,435 @@
+//! The PTR generative model and its ELBO with gradients (paper, "Fully probabilistic model").
+//!
+//! ```text
+//! l ~ Gamma(2, 0.5)            σ²ᵢ ~ HalfCauchy(1), i = 1..N
+//! r ~ N(0, K_l(X', X') + diag(σ²))
+//! g ~ Bernoulli(sigmoid(r_t2 − r_t1))
+//! ```
+//!
+//! # Parameterisation (and why)
+//! Unconstrained variables are `u_l = log l`, `u_s = log σ²` and `r` itself — the *centred*,
+//! non-whitened form PyMC builds for this model, so our mean-field family is exactly PyMC's
+//! (`pm.fit(method="advi")`) and posteriors can be compared one to one. Whitening (`r = L v`)
+//! would give a different, correlated family in `r` and tie every likelihood term to a Cholesky
+//! backward pass.
+//!
+//! # The ELBO estimator
+//! For the mean-field family the `r`-block is integrated in closed form for each draw of the
+//! hyperparameters (Rao–Blackwellisation; `shared/notes/gp-ptr-inference.md`):
+//! `E_q[log N(r; 0, C)] = −½(μᵀC⁻¹μ + tr(C⁻¹S)) − ½ log|C| − (N/2) log 2π`, and each likelihood
+//! term depends on the Gaussian scalar `r_t2 − r_t1`, integrated by Gauss–Hermite quadrature. Only
+//! `(u_l, u_s)` are sampled, with the reparameterisation trick. The estimator is unbiased for the
+//! same ELBO PyMC maximises, with far less variance, so larger steps converge in fewer
+//! iterations. The full-rank family uses the plain reparameterised estimator over all `2N + 1`
+//! variables.
+
+use faer::Mat;
+use ndarray::{Array1, Array2, ArrayView2};
+use rand::Rng;
+use rand_distr::{Distribution, StandardNormal};
+use serde::{Deserialize, Serialize};
+
+use crate::kernel::{Kernel, KernelKind};
+use crate::linalg::{Cholesky, distances};
+use crate::prior::Prior;
+use crate::quadrature::{GaussHermite, log_sigmoid, sigmoid};
+use crate::{Error, Result};
+
+const LN_2PI: f64 = 1.837_877_066_409_345_5;
+
+/// The model's fixed choices: kernel and priors. `Default` is the paper's.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PtrPriors {
+    /// Kernel family (unit amplitude).
+    pub kernel: KernelKind,
+    /// Prior of the length scale `l`.
+    pub lengthscale: Prior,
+    /// Prior of each noise variance `σ²ᵢ`.
+    pub noise: Prior,
+}
+
+impl Default for PtrPriors {
+    fn default() -> Self {
+        Self {
+            kernel: KernelKind::Matern32,
+            lengthscale: Prior::Gamma { shape: 2.0, rate: 0.5 },
+            noise: Prior::HalfCauchy { scale: 1.0 },
+        }
+    }
+}
+
+/// One comparison between unique states: `sign = +1` when state `j` is preferred to `i`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StatePair {
+    /// First state.
+    pub i: usize,
+    /// Second state.
+    pub j: usize,
+    /// `+1` when `j` is preferred (`g = 1`), `−1` otherwise.
+    pub sign: f64,
+}
+
+/// Unique latent states and the comparisons between them.
+#[derive(Debug, Clone)]
+pub struct PtrProblem {
+    /// Unique states, `N × d`.
+    pub x: Array2<f64>,
+    /// Comparisons between rows of `x`.
+    pub pairs: Vec<StatePair>,
+    /// Pairwise Euclidean distances between rows of `x`.
+    pub(crate) dist: Mat<f64>,
+}
+
+impl PtrProblem {
+    /// Builds a problem from states (rows, not necessarily unique) and comparisons
+    /// `(a, b, g)` between rows (`g` true when row `b` is preferred). Identical rows are merged
+    /// into one latent reward.
+    pub fn new(states: ArrayView2<'_, f64>, comparisons: &[(usize, usize, bool)]) -> Result<Self> {
+        let n = states.nrows();
+        if n == 0 || states.ncols() == 0 {
+            return Err(Error::InvalidInput("no states to fit".into()));
+        }
+        if states.iter().any(|v| !v.is_finite()) {
+            return Err(Error::InvalidInput("a state value is not finite".into()));
+        }
+        let (unique_rows, map) = merge_duplicates(states);
+        let x = Array2::from_shape_fn((unique_rows.len(), states.ncols()), |(i, k)| states[[unique_rows[i], k]]);
+        let mut pairs = Vec::with_capacity(comparisons.len());
+        for (idx, &(a, b, g)) in comparisons.iter().enumerate() {
+            if a >= n || b >= n {
+                return Err(Error::InvalidInput(format!("comparison {idx} names state {} of {n}", a.max(b))));
+            }
+            pairs.push(StatePair { i: map[a], j: map[b], sign: if g { 1.0 } else { -1.0 } });
+        }
+        if pairs.is_empty() {
+            return Err(Error::InvalidInput("no comparisons to fit".into()));
+        }
+        let dist = distances(x.view(), x.view());
+        Ok(Self { x, pairs, dist })
+    }
+
+    /// Number of unique states `N`.
+    pub fn n(&self) -> usize {
+        self.x.nrows()
+    }
+}
+
+/// Indices of the first occurrence of each distinct row, and each row's unique index.
+pub fn merge_duplicates(states: ArrayView2<'_, f64>) -> (Vec<usize>, Vec<usize>) {
+    use std::collections::HashMap;
+    let mut seen: HashMap<Vec<u64>, usize> = HashMap::new();
+    let mut unique = Vec::new();
+    let mut map = Vec::with_capacity(states.nrows());
+    for (r, row) in states.rows().into_iter().enumerate() {
+        // +0.0 and −0.0 are one state.
+        let key: Vec<u64> = row.iter().map(|v| (v + 0.0).to_bits()).collect();
+        let id = *seen.entry(key).or_insert_with(|| {
+            unique.push(r);
+            unique.len() - 1
+        });
+        map.push(id);
+    }
+    (unique, map)
+}
+
+/// The variational family.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Family {
+    /// Independent Gaussians over every unconstrained variable (PyMC's `advi`).
+    MeanField,
+    /// One Gaussian with a dense Cholesky factor over all variables (PyMC's `fullrank_advi`).
+    FullRank,
+}
+
+/// Layout of the mean-field parameter vector.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct MeanFieldLayout {
+    pub n: usize,
+}
+
+impl MeanFieldLayout {
+    pub const M_L: usize = 0;
+    pub const W_L: usize = 1;
+    pub fn m_s(&self) -> std::ops::Range<usize> {
+        2..2 + self.n
+    }
+    pub fn w_s(&self) -> std::ops::Range<usize> {
+        2 + self.n..2 + 2 * self.n
+    }
+    pub fn mu(&self) -> std::ops::Range<usize> {
+        2 + 2 * self.n..2 + 3 * self.n
+    }
+    pub fn w_r(&self) -> std::ops::Range<usize> {
+        2 + 3 * self.n..2 + 4 * self.n
+    }
+    pub fn len(&self) -> usize {
+        2 + 4 * self.n
+    }
+}
+
+/// Layout of the full-rank parameter vector: mean of `z = (u_l, u_s, r)` (`D = 2N + 1`), then the
+/// lower triangle of the Cholesky factor row by row, its diagonal stored as logs.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct FullRankLayout {
+    pub n: usize,
+}
+
+impl FullRankLayout {
+    pub fn dim(&self) -> usize {
+        2 * self.n + 1
+    }
+    pub fn len(&self) -> usize {
+        let d = self.dim();
+        d + d * (d + 1) / 2
+    }
+    /// Index of `L[i][j]`, `j ≤ i`.
+    pub fn l(&self, i: usize, j: usize) -> usize {
+        self.dim() + i * (i + 1) / 2 + j
+    }
+}
+
+/// Expected Gaussian prior term and its gradients for one draw of the hyperparameters.
+pub(crate) struct PriorTerm {
+    pub value: f64,
+    /// ∂/∂μ (or ∂/∂r for a point value of r).
+    pub d_mu: Vec<f64>,
+    /// ∂/∂s²ᵢ (mean-field only; zeros otherwise).
+    pub d_s2: Vec<f64>,
+    pub d_ul: f64,
+    pub d_us: Vec<f64>,
+}
+
+/// The ELBO of a [`PtrProblem`] under given priors, with its gradient.
+pub struct PtrElbo<'a> {
+    pub(crate) problem: &'a PtrProblem,
+    pub(crate) priors: PtrPriors,
+    pub(crate) quadrature: GaussHermite,
+}
+
+impl<'a> PtrElbo<'a> {
+    /// An ELBO with `nodes`-point Gauss–Hermite quadrature for the likelihood.
+    pub fn new(problem: &'a PtrProblem, priors: PtrPriors, nodes: usize) -> Self {
+        Self { problem, priors, quadrature: GaussHermite::new(nodes) }
+    }
+
+    /// `E_{q(r)}[log N(r; 0, K_l + diag(e^{u_s}))]` with `q(r) = N(μ, diag(s2))` (`s2 = None`
+    /// gives `log N(μ; 0, C)`), and gradients.
+    pub(crate) fn prior_term(&self, ul: f64, us: &[f64], mu: &[f64], s2: Option<&[f64]>) -> Result<PriorTerm> {
+        let n = self.problem.n();
+        let kernel = Kernel { kind: self.priors.kernel, log_lengthscale: ul, log_variance: 0.0 };
+        let dist = &self.problem.dist;
+        let mut c = Mat::<f64>::zeros(n, n);
+        let mut dk = Mat::<f64>::zeros(n, n);
+        for j in 0..n {
+            for i in j..n {
+                let (k, g) = kernel.eval_with_grad(dist[(i, j)]);
+                c[(i, j)] = k;
+                c[(j, i)] = k;
+                dk[(i, j)] = g;
+                dk[(j, i)] = g;
+            }
+        }
+        let noise: Vec<f64> = us.iter().map(|u| u.exp()).collect();
+        for i in 0..n {
+            c[(i, i)] += noise[i];
+        }
+        if !noise.iter().all(|v| v.is_finite()) || !ul.is_finite() {
+            return Err(Error::Diverged("a hyperparameter draw is not finite".into()));
+        }
+        let chol = Cholesky::new(&c, "the PTR prior covariance K + Σ")?;
+        let cinv = chol.inverse();
+        let a = chol.solve_vec(mu);
+        let quad: f64 = mu.iter().zip(&a).map(|(m, a)| m * a).sum();
+        let mut value = -0.5 * quad - 0.5 * chol.log_det() - 0.5 * n as f64 * LN_2PI;
+        let d_mu: Vec<f64> = a.iter().map(|v| -v).collect();
+        let mut d_s2 = vec![0.0; n];
+        // G = ∂value/∂C = ½(a aᵀ + C⁻¹ S C⁻¹ − C⁻¹).
+        let mut d_ul = 0.0;
+        for j in 0..n {
+            let mut col = 0.0;
+            for i in 0..n {
+                col += (0.5 * a[i] * a[j] - 0.5 * cinv[(i, j)]) * dk[(i, j)];
+            }
+            d_ul += col;
+        }
+        let mut p_diag = vec![0.0; n];
+        if let Some(s2) = s2 {
+            value -= 0.5 * (0..n).map(|i| s2[i] * cinv[(i, i)]).sum::<f64>();
+            for i in 0..n {
+                d_s2[i] = -0.5 * cinv[(i, i)];
+            }
+            // tr(C⁻¹ S C⁻¹ K') = Σ_ij (W Wᵀ)_ij K'_ij with W = C⁻¹ S^{1/2}.
+            let w = Mat::from_fn(n, n, |i, k| cinv[(i, k)] * s2[k].sqrt());
+            let kw = &dk * &w;
+            let mut tr = 0.0;
+            for k in 0..n {
+                for i in 0..n {
+                    tr += w[(i, k)] * kw[(i, k)];
+                }
+            }
+            d_ul += 0.5 * tr;
+            for i in 0..n {
+                p_diag[i] = (0..n).map(|k| w[(i, k)] * w[(i, k)]).sum();
+            }
+        }
+        let d_us: Vec<f64> =
+            (0..n).map(|i| 0.5 * (a[i] * a[i] + p_diag[i] - cinv[(i, i)]) * noise[i]).collect();
+        Ok(PriorTerm { value, d_mu, d_s2, d_ul, d_us })
+    }
+
+    /// Hyperprior log densities in log space (with Jacobians) and their gradients.
+    pub(crate) fn hyperprior(&self, ul: f64, us: &[f64]) -> (f64, f64, Vec<f64>) {
+        let (vl, gl) = self.priors.lengthscale.log_density_of_log(ul);
+        let mut value = vl;
+        let mut g = Vec::with_capacity(us.len());
+        for &u in us {
+            let (v, d) = self.priors.noise.log_density_of_log(u);
+            value += v;
+            g.push(d);
+        }
+        (value, gl, g)
+    }
+
+    /// Expected log likelihood under `q(r) = N(μ, diag(s2))`, with gradients in μ and s2.
+    pub(crate) fn expected_likelihood(&self, mu: &[f64], s2: &[f64]) -> (f64, Vec<f64>, Vec<f64>) {
+        let n = mu.len();
+        let (mut value, mut d_mu, mut d_s2) = (0.0, vec![0.0; n], vec![0.0; n]);
+        for p in &self.problem.pairs {
+            if p.i == p.j {
+                value += log_sigmoid(0.0);
+                continue;
+            }
+            let m = p.sign * (mu[p.j] - mu[p.i]);
+            let (v, gm, gv) = self.quadrature.expected_log_sigmoid(m, s2[p.i] + s2[p.j]);
+            value += v;
+            d_mu[p.j] += p.sign * gm;
+            d_mu[p.i] -= p.sign * gm;
+            d_s2[p.i] += gv;
+            d_s2[p.j] += gv;
+        }
+        (value, d_mu, d_s2)
+    }
+
+    /// Log likelihood at a point `r`, with gradient.
+    pub(crate) fn likelihood_at(&self, r: &[f64]) -> (f64, Vec<f64>) {
+        let mut value = 0.0;
+        let mut grad = vec![0.0; r.len()];
+        for p in &self.problem.pairs {
+            let d = p.sign * (r[p.j] - r[p.i]);
+            value += log_sigmoid(d);
+            let g = p.sign * sigmoid(-d);
+            grad[p.j] += g;
+            grad[p.i] -= g;
+        }
+        (value, grad)
+    }
+
+    /// Mean-field ELBO estimate and gradient for standard-normal draws `eps` (each of length
+    /// `N + 1`: `[ε_l, ε_s...]`), averaging over draws.
+    pub fn mean_field(&self, params: &[f64], eps: &[Vec<f64>]) -> Result<(f64, Vec<f64>)> {
+        let n = self.problem.n();
+        let lay = MeanFieldLayout { n };
+        let mut grad = vec![0.0; lay.len()];
+        let mu = &params[lay.mu()];
+        let w_r = &params[lay.w_r()];
+        let s2: Vec<f64> = w_r.iter().map(|w| (2.0 * w).exp()).collect();
+
+        let (lik, lik_mu, lik_s2) = self.expected_likelihood(mu, &s2);
+        let mut value = lik;
+        let mut d_mu = lik_mu;
+        let mut d_s2 = lik_s2;
+
+        let inv = 1.0 / eps.len() as f64;
+        let (m_l, w_l) = (params[MeanFieldLayout::M_L], params[MeanFieldLayout::W_L]);
+        let m_s = &params[lay.m_s()];
+        let w_s = &params[lay.w_s()];
+        for e in eps {
+            let ul = m_l + w_l.exp() * e[0];
+            let us: Vec<f64> = (0..n).map(|i| m_s[i] + w_s[i].exp() * e[1 + i]).collect();
+            let pt = self.prior_term(ul, &us, mu, Some(&s2))?;
+            let (hv, hl, hs) = self.hyperprior(ul, &us);
+            value += inv * (pt.value + hv);
+            for i in 0..n {
+                d_mu[i] += inv * pt.d_mu[i];
+                d_s2[i] += inv * pt.d_s2[i];
+            }
+            let gul = pt.d_ul + hl;
+            grad[MeanFieldLayout::M_L] += inv * gul;
+            grad[MeanFieldLayout::W_L] += inv * gul * e[0] * w_l.exp();
+            for i in 0..n {
+                let gus = pt.d_us[i] + hs[i];
+                grad[lay.m_s().start + i] += inv * gus;
+                grad[lay.w_s().start + i] += inv * gus * e[1 + i] * w_s[i].exp();
+            }
+        }
+        // Entropy of the mean-field Gaussian: Σ log s + (D/2)(1 + log 2π).
+        let dim = 2 * n + 1;
+        value += w_l + w_s.iter().sum::<f64>() + w_r.iter().sum::<f64>() + 0.5 * dim as f64 * (1.0 + LN_2PI);
+        grad[MeanFieldLayout::W_L] += 1.0;
+        for i in 0..n {
+            grad[lay.w_s().start + i] += 1.0;
+            grad[lay.mu().start + i] = d_mu[i];
+            grad[lay.w_r().start + i] = d_s2[i] * 2.0 * s2[i] + 1.0;
+        }
+        Ok((value, grad))
+    }
+
+    /// Full-rank ELBO estimate and gradient for standard-normal draws `eps` (each of length
+    /// `2N + 1`), averaging over draws.
+    pub fn full_rank(&self, params: &[f64], eps: &[Vec<f64>]) -> Result<(f64, Vec<f64>)> {
+        let n = self.problem.n();
+        let lay = FullRankLayout { n };
+        let d = lay.dim();
+        let mut grad = vec![0.0; lay.len()];
+        let lij = |i: usize, j: usize| {
+            let v = params[lay.l(i, j)];
+            if i == j { v.exp() } else { v }
+        };
+        let inv = 1.0 / eps.len() as f64;
+        let mut value = 0.0;
+        for e in eps {
+            let z: Vec<f64> = (0..d).map(|i| params[i] + (0..=i).map(|j| lij(i, j) * e[j]).sum::<f64>()).collect();
+            let (ul, us, r) = (z[0], &z[1..=n], &z[n + 1..]);
+            let pt = self.prior_term(ul, us, r, None)?;
+            let (hv, hl, hs) = self.hyperprior(ul, us);
+            let (lv, lg) = self.likelihood_at(r);
+            value += inv * (pt.value + hv + lv);
+            let mut gz = vec![0.0; d];
+            gz[0] = pt.d_ul + hl;
+            for i in 0..n {
+                gz[1 + i] = pt.d_us[i] + hs[i];
+                gz[n + 1 + i] = pt.d_mu[i] + lg[i];
+            }
+            for i in 0..d {
+                grad[i] += inv * gz[i];
+                for j in 0..i {
+                    grad[lay.l(i, j)] += inv * gz[i] * e[j];
+                }
+                grad[lay.l(i, i)] += inv * gz[i] * e[i] * lij(i, i);
+            }
+        }
+        for i in 0..d {
+            value += params[lay.l(i, i)];
+            grad[lay.l(i, i)] += 1.0;
+        }
+        value += 0.5 * d as f64 * (1.0 + LN_2PI);
+        Ok((value, grad))
+    }
+
+    /// Draws the standard-normal noise one step needs.
+    pub fn draw_eps(&self, family: Family, samples: usize, rng: &mut dyn Rng) -> Vec<Vec<f64>> {
+        let n = self.problem.n();
+        let len = match family {
+            Family::MeanField => n + 1,
+            Family::FullRank => 2 * n + 1,
+        };
+        (0..samples).map(|_| (0..len).map(|_| StandardNormal.sample(&mut *rng)).collect()).collect()
+    }
+}
+
+/// Convenience: the vector `x` as an ndarray.
+pub(crate) fn arr(x: &[f64]) -> Array1<f64> {
+    Array1::from(x.to_vec())
+}

@@ -1,0 +1,105 @@
+//! Predictions at new states by conditioning the GP on the inferred training rewards (paper,
+//! eq. for the joint of `r'` and `r_t`).
+//!
+//! With plug-in hyperparameters `l̂ = exp(E_q[log l])`, `σ̂²ᵢ = exp(E_q[log σ²ᵢ])` (the
+//! variational medians — stable under the heavy-tailed HalfCauchy, unlike means) and
+//! `C = K(X', X') + diag(σ̂²)`, the predictive distribution of the noise-free reward at `x` is
+//!
+//! ```text
+//! mean(x) = k(x)ᵀ C⁻¹ μ
+//! var(x)  = k(x, x) − k(x)ᵀ C⁻¹ k(x) + k(x)ᵀ C⁻¹ S C⁻¹ k(x)
+//! ```
+//!
+//! where `q(r') = N(μ, S)`: the last term carries the variational uncertainty of the training
+//! rewards into the prediction.
+
+use faer::Mat;
+use ndarray::{Array1, ArrayView2};
+
+use super::fit::{PtrPosterior, RewardCov};
+use crate::kernel::Kernel;
+use crate::linalg::{Cholesky, distances};
+use crate::{Error, Result};
+
+/// A posterior ready to predict: the factorised training covariance and `C⁻¹ μ`.
+#[derive(Debug, Clone)]
+pub struct PtrPredictor {
+    posterior: PtrPosterior,
+    kernel: Kernel,
+    chol: Cholesky,
+    alpha: Vec<f64>,
+}
+
+impl PtrPredictor {
+    /// Factorises the plug-in training covariance.
+    pub fn new(posterior: PtrPosterior) -> Result<Self> {
+        let kernel = Kernel {
+            kind: posterior.priors.kernel,
+            log_lengthscale: posterior.log_lengthscale.0,
+            log_variance: 0.0,
+        };
+        let x = posterior.x.view();
+        let d = distances(x, x);
+        let n = x.nrows();
+        let mut c = Mat::from_fn(n, n, |i, j| kernel.eval(d[(i, j)]));
+        for i in 0..n {
+            c[(i, i)] += posterior.log_noise_mean[i].exp();
+        }
+        let chol = Cholesky::new(&c, "the PTR training covariance K + Σ")?;
+        let alpha = chol.solve_vec(posterior.reward_mean.as_slice().unwrap_or(&posterior.reward_mean.to_vec()));
+        Ok(Self { posterior, kernel, chol, alpha })
+    }
+
+    /// The posterior this predictor conditions on.
+    pub fn posterior(&self) -> &PtrPosterior {
+        &self.posterior
+    }
+
+    /// Predictive mean and variance at the rows of `xs`.
+    pub fn predict(&self, xs: ArrayView2<'_, f64>) -> Result<(Array1<f64>, Array1<f64>)> {
+        let x = self.posterior.x.view();
+        if xs.ncols() != x.ncols() {
+            return Err(Error::InvalidInput(format!(
+                "states have {} dimensions but the model was fitted on {}",
+                xs.ncols(),
+                x.ncols()
+            )));
+        }
+        let n = x.nrows();
+        let mut mean = Array1::zeros(xs.nrows());
+        let mut var = Array1::zeros(xs.nrows());
+        // Batches keep the N × batch solve small.
+        const BATCH: usize = 512;
+        let mut start = 0;
+        while start < xs.nrows() {
+            let end = (start + BATCH).min(xs.nrows());
+            let block = xs.slice(ndarray::s![start..end, ..]);
+            let d = distances(x, block);
+            let kstar = Mat::from_fn(n, end - start, |i, j| self.kernel.eval(d[(i, j)]));
+            let v = self.chol.solve_lower(&kstar);
+            let b = self.chol.solve_mat(&kstar);
+            for j in 0..end - start {
+                let m: f64 = (0..n).map(|i| kstar[(i, j)] * self.alpha[i]).sum();
+                let explained: f64 = (0..n).map(|i| v[(i, j)] * v[(i, j)]).sum();
+                let carried = match &self.posterior.reward_cov {
+                    RewardCov::Diagonal(s2) => (0..n).map(|i| s2[i] * b[(i, j)] * b[(i, j)]).sum::<f64>(),
+                    RewardCov::Dense(s) => {
+                        let mut acc = 0.0;
+                        for i in 0..n {
+                            let mut row = 0.0;
+                            for k in 0..n {
+                                row += s[[i, k]] * b[(k, j)];
+                            }
+                            acc += b[(i, j)] * row;
+                        }
+                        acc
+                    }
+                };
+                mean[start + j] = m;
+                var[start + j] = (self.kernel.eval(0.0) - explained + carried).max(0.0);
+            }
+            start = end;
+        }
+        Ok((mean, var))
+    }
+}
