@@ -1,1 +1,34 @@
-//! placeholder
+//! # ptrank-learn
+//!
+//! Every reward learner of ptrank, each a `FooConfig` that [`RewardLearner::fit`]s into a `Foo`
+//! model: [`GpPtrConfig`] → [`GpPtr`] (probabilistic temporal ranking with a GP reward) and the
+//! baseline [`GpLtrConfig`] → [`GpLtr`] (reward regressed to normalised time). Models are saved
+//! and loaded through [`SavedModel`] as a folder of `model.json` + `weights.safetensors`
+//! ([`model_file`]).
+//!
+//! ```
+//! use ndarray::Array2;
+//! use ptrank_core::{Demonstrations, RewardLearner, RewardModel, Trajectory, rng_from_seed};
+//! use ptrank_learn::GpPtrConfig;
+//!
+//! let demo = Trajectory::from_states(Array2::from_shape_fn((8, 1), |(t, _)| t as f32)).unwrap();
+//! let demos = Demonstrations::new(vec![demo]).unwrap();
+//! let mut cfg = GpPtrConfig::default();
+//! cfg.advi.max_iterations = 300;
+//! let model = cfg.fit(&demos, &mut rng_from_seed(0)).unwrap();
+//! let r = model.reward_batch(demos.stacked_obs().view()).unwrap();
+//! assert!(r[7] > r[0]);
+//! ```
+//!
+//! [`RewardLearner::fit`]: ptrank_core::RewardLearner::fit
+
+pub mod encoder;
+pub mod gp_ptr;
+pub mod ltr;
+pub mod model_file;
+pub mod saved;
+
+pub use gp_ptr::{FitReport, GpPtr, GpPtrConfig};
+pub use ltr::{GpLtr, GpLtrConfig};
+pub use saved::SavedModel;
+pub use ptrank_core::RewardLearner;

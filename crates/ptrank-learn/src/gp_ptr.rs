@@ -1,0 +1,253 @@
+//! GP-PTR: probabilistic temporal ranking with a Gaussian-process reward (paper, "Fully
+//! probabilistic model" and "Reward inference using temporal observation ranking").
+
+use std::path::Path;
+
+use ndarray::{Array1, ArrayView2};
+use ptrank_core::{
+    Comparisons, Demonstrations, Error, Observer, PairSampler, Result, RewardLearner, RewardModel, Silent,
+    UncertainReward,
+};
+use ptrank_gp::ptr::{AdviConfig, Family, PtrPosterior, PtrPredictor, PtrPriors, PtrProblem, RewardCov, fit_ptr};
+use rand::Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::encoder::{Encoder, IdentityEncoder};
+use crate::model_file::{ArrayStore, Manifest, manifest};
+
+/// Learner name in model files and on the command line.
+pub const LEARNER: &str = "gp-ptr";
+
+/// Above this many unique states dense GP-PTR costs O(N³) per step and O(N²) memory; fits
+/// warn (see `docs/PERFORMANCE.md`). The inducing-point variant is the way past it.
+pub const DENSE_STATE_LIMIT: usize = 2000;
+
+/// Configuration of GP-PTR; `Default` is the paper's model with our ADVI defaults.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct GpPtrConfig {
+    /// How comparisons are drawn from the demonstrations.
+    pub pairs: PairSampler,
+    /// Kernel and priors.
+    pub priors: PtrPriors,
+    /// Variational inference settings.
+    pub advi: AdviConfig,
+}
+
+/// What a fit did.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FitReport {
+    /// Frames in the demonstrations.
+    pub frames: usize,
+    /// Unique latent states after merging duplicates.
+    pub unique_states: usize,
+    /// Comparisons fitted.
+    pub comparisons: usize,
+    /// ADVI iterations run.
+    pub iterations: usize,
+    /// Whether the convergence check stopped the fit.
+    pub converged: bool,
+    /// Mean ELBO estimate over the last 100 iterations.
+    pub final_elbo: f64,
+    /// Posterior median of the length scale.
+    pub lengthscale: f64,
+}
+
+/// A fitted GP-PTR reward model.
+#[derive(Debug, Clone)]
+pub struct GpPtr {
+    config: GpPtrConfig,
+    obs_shape: Vec<usize>,
+    predictor: PtrPredictor,
+    report: FitReport,
+}
+
+impl GpPtrConfig {
+    /// Checks every part of the configuration.
+    pub fn validate(&self) -> Result<()> {
+        if self.pairs.pairs == Some(0) {
+            return Err(Error::InvalidConfig("the number of pairs must be at least 1".into()));
+        }
+        self.advi.validate()?;
+        for p in [self.priors.lengthscale, self.priors.noise] {
+            p.validate().map_err(Error::InvalidConfig)?;
+        }
+        Ok(())
+    }
+
+    /// Fits on comparisons sampled by [`GpPtrConfig::pairs`], reporting progress.
+    pub fn fit_observed(&self, demos: &Demonstrations, rng: &mut dyn Rng, observer: &mut dyn Observer) -> Result<GpPtr> {
+        self.validate()?;
+        let comparisons = self.pairs.sample(demos, rng)?;
+        self.fit_comparisons(demos, &comparisons, rng, observer)
+    }
+
+    /// Fits on given comparisons (human labels, or identical inputs for comparisons with other
+    /// tools).
+    pub fn fit_comparisons(
+        &self,
+        demos: &Demonstrations,
+        comparisons: &Comparisons,
+        rng: &mut dyn Rng,
+        observer: &mut dyn Observer,
+    ) -> Result<GpPtr> {
+        self.validate()?;
+        let states = IdentityEncoder.encode(demos.stacked_obs().view())?;
+        let offsets: Vec<usize> = demos
+            .trajectories()
+            .iter()
+            .scan(0, |acc, t| {
+                let start = *acc;
+                *acc += t.len();
+                Some(start)
+            })
+            .collect();
+        let rows: Vec<(usize, usize, bool)> =
+            comparisons.iter().map(|c| (offsets[c.demo] + c.t1, offsets[c.demo] + c.t2, c.g)).collect();
+        let problem = PtrProblem::new(states.view(), &rows)?;
+        let posterior = fit_ptr(&problem, &self.priors, &self.advi, rng, observer)?;
+        let trace = &posterior.elbo_trace;
+        let tail = &trace[trace.len().saturating_sub(100)..];
+        let report = FitReport {
+            frames: demos.total_frames(),
+            unique_states: problem.n(),
+            comparisons: comparisons.len(),
+            iterations: trace.len(),
+            converged: posterior.converged,
+            final_elbo: tail.iter().sum::<f64>() / tail.len().max(1) as f64,
+            lengthscale: posterior.log_lengthscale.0.exp(),
+        };
+        Ok(GpPtr { config: self.clone(), obs_shape: demos.obs_shape().to_vec(), predictor: PtrPredictor::new(posterior)?, report })
+    }
+}
+
+impl RewardLearner for GpPtrConfig {
+    type Model = GpPtr;
+
+    fn fit(&self, demos: &Demonstrations, rng: &mut dyn Rng) -> Result<GpPtr> {
+        self.fit_observed(demos, rng, &mut Silent)
+    }
+}
+
+impl GpPtr {
+    /// The configuration it was fitted with.
+    pub fn config(&self) -> &GpPtrConfig {
+        &self.config
+    }
+
+    /// Shape of one observation.
+    pub fn obs_shape(&self) -> &[usize] {
+        &self.obs_shape
+    }
+
+    /// What the fit did.
+    pub fn report(&self) -> &FitReport {
+        &self.report
+    }
+
+    /// The variational posterior at the training states.
+    pub fn posterior(&self) -> &PtrPosterior {
+        self.predictor.posterior()
+    }
+
+    fn check_width(&self, x: ArrayView2<'_, f32>) -> Result<()> {
+        let dim: usize = self.obs_shape.iter().product();
+        if x.ncols() != dim {
+            return Err(Error::InvalidData(format!(
+                "observations have {} values but the model was fitted on observations of shape {:?} ({dim} values)",
+                x.ncols(),
+                self.obs_shape
+            )));
+        }
+        Ok(())
+    }
+
+    /// The manifest and arrays of a model folder.
+    pub fn to_files(&self, seed: Option<u64>) -> Result<(Manifest, ArrayStore)> {
+        let p = self.posterior();
+        let mut store = ArrayStore::default();
+        let dyn1 = |a: &Array1<f64>| a.clone().into_dyn();
+        store.insert("states", p.x.clone().into_dyn());
+        store.insert("reward_mean", dyn1(&p.reward_mean));
+        match &p.reward_cov {
+            RewardCov::Diagonal(v) => store.insert("reward_var", dyn1(v)),
+            RewardCov::Dense(s) => store.insert("reward_cov", s.clone().into_dyn()),
+        }
+        store.insert("log_noise_mean", dyn1(&p.log_noise_mean));
+        store.insert("log_noise_sd", dyn1(&p.log_noise_sd));
+        store.insert("log_lengthscale", Array1::from(vec![p.log_lengthscale.0, p.log_lengthscale.1]).into_dyn());
+        store.insert("elbo_trace", Array1::from(p.elbo_trace.clone()).into_dyn());
+        let config = serde_json::to_value(&self.config).map_err(|e| Error::InvalidData(e.to_string()))?;
+        let mut fit = serde_json::to_value(&self.report).map_err(|e| Error::InvalidData(e.to_string()))?;
+        if let Some(obj) = fit.as_object_mut() {
+            obj.insert("encoder".into(), IdentityEncoder.name().into());
+        }
+        Ok((manifest(LEARNER, seed, &self.obs_shape, config, fit), store))
+    }
+
+    /// Rebuilds a model from a checked manifest and its arrays.
+    pub fn from_files(manifest: &Manifest, mut store: ArrayStore, dir: &Path) -> Result<Self> {
+        let mpath = dir.join(crate::model_file::MANIFEST);
+        let wpath = dir.join(crate::model_file::WEIGHTS);
+        let config: GpPtrConfig = serde_json::from_value(manifest.config.clone())
+            .map_err(|e| Error::format(&mpath, format!("invalid gp-ptr configuration ({e})")))?;
+        let report: FitReport = serde_json::from_value(strip_encoder(&manifest.fit))
+            .map_err(|e| Error::format(&mpath, format!("invalid fit summary ({e})")))?;
+        let dim: usize = manifest.obs_shape.iter().product();
+        let states = store.take("states", &[None, Some(dim)], &wpath)?;
+        let n = states.shape()[0];
+        let vec_of = |a: ndarray::ArrayD<f64>| -> Result<Array1<f64>> {
+            a.into_dimensionality::<ndarray::Ix1>().map_err(|e| Error::format(&wpath, e.to_string()))
+        };
+        let reward_mean = vec_of(store.take("reward_mean", &[Some(n)], &wpath)?)?;
+        let reward_cov = match config.advi.family {
+            Family::MeanField => RewardCov::Diagonal(vec_of(store.take("reward_var", &[Some(n)], &wpath)?)?),
+            Family::FullRank => RewardCov::Dense(
+                store
+                    .take("reward_cov", &[Some(n), Some(n)], &wpath)?
+                    .into_dimensionality()
+                    .map_err(|e| Error::format(&wpath, e.to_string()))?,
+            ),
+        };
+        let log_noise_mean = vec_of(store.take("log_noise_mean", &[Some(n)], &wpath)?)?;
+        let log_noise_sd = vec_of(store.take("log_noise_sd", &[Some(n)], &wpath)?)?;
+        let ll = vec_of(store.take("log_lengthscale", &[Some(2)], &wpath)?)?;
+        let elbo_trace = vec_of(store.take("elbo_trace", &[None], &wpath)?)?.to_vec();
+        let posterior = PtrPosterior {
+            priors: config.priors,
+            x: states.into_dimensionality().map_err(|e| Error::format(&wpath, e.to_string()))?,
+            log_lengthscale: (ll[0], ll[1]),
+            log_noise_mean,
+            log_noise_sd,
+            reward_mean,
+            reward_cov,
+            elbo_trace,
+            converged: report.converged,
+        };
+        let predictor = PtrPredictor::new(posterior).map_err(|e| Error::format(&wpath, e.to_string()))?;
+        Ok(Self { config, obs_shape: manifest.obs_shape.clone(), predictor, report })
+    }
+}
+
+fn strip_encoder(fit: &serde_json::Value) -> serde_json::Value {
+    let mut v = fit.clone();
+    if let Some(o) = v.as_object_mut() {
+        o.remove("encoder");
+    }
+    v
+}
+
+impl RewardModel for GpPtr {
+    fn reward_batch(&self, x: ArrayView2<'_, f32>) -> Result<Array1<f64>> {
+        Ok(self.reward_moments(x)?.0)
+    }
+}
+
+impl UncertainReward for GpPtr {
+    fn reward_moments(&self, x: ArrayView2<'_, f32>) -> Result<(Array1<f64>, Array1<f64>)> {
+        self.check_width(x)?;
+        let z = IdentityEncoder.encode(x)?;
+        Ok(self.predictor.predict(z.view())?)
+    }
+}
+

@@ -1,0 +1,191 @@
+//! Model folders: `model.json` (manifest) + `weights.safetensors` (arrays).
+//!
+//! The manifest records the format version, learner, resolved configuration, seed, observation
+//! shape, ptrank version, a summary of the fit, and a checksum of the weights file. Loading checks
+//! all of it and refuses unknown versions, missing or mismatched arrays and edited files with a
+//! message naming the file.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use ndarray::{ArrayD, IxDyn};
+use ptrank_core::io::write_dir_atomically;
+use ptrank_core::{Error, PTRANK_VERSION, Result};
+use safetensors::tensor::{Dtype, SafeTensors, TensorView};
+use serde::{Deserialize, Serialize};
+
+/// The manifest's `format` field.
+pub const FORMAT: &str = "ptrank-model";
+/// The only model-file version this build reads and writes.
+pub const FORMAT_VERSION: u32 = 1;
+/// Manifest file name.
+pub const MANIFEST: &str = "model.json";
+/// Arrays file name.
+pub const WEIGHTS: &str = "weights.safetensors";
+
+/// The JSON manifest of a model folder.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Manifest {
+    /// Always [`FORMAT`].
+    pub format: String,
+    /// Model-file version.
+    pub format_version: u32,
+    /// Learner name, e.g. `gp-ptr`.
+    pub learner: String,
+    /// Version of ptrank that wrote the file.
+    pub ptrank_version: String,
+    /// Seed of the run, when known.
+    pub seed: Option<u64>,
+    /// Shape of one observation.
+    pub obs_shape: Vec<usize>,
+    /// The learner's resolved configuration.
+    pub config: serde_json::Value,
+    /// A summary of the fit (iterations, ELBO, sizes).
+    pub fit: serde_json::Value,
+    /// `fnv1a64:<hex>` of the weights file.
+    pub weights_checksum: String,
+}
+
+/// Named f64 arrays bound for (or read from) a safetensors file.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct ArrayStore {
+    arrays: BTreeMap<String, ArrayD<f64>>,
+}
+
+impl ArrayStore {
+    /// Adds an array.
+    pub fn insert(&mut self, name: &str, a: ArrayD<f64>) {
+        self.arrays.insert(name.to_string(), a);
+    }
+
+    /// Takes an array, checking its shape against `shape` (`None` entries match any length).
+    pub fn take(&mut self, name: &str, shape: &[Option<usize>], path: &Path) -> Result<ArrayD<f64>> {
+        let a = self
+            .arrays
+            .remove(name)
+            .ok_or_else(|| Error::format(path, format!("array `{name}` is missing")))?;
+        let ok = a.ndim() == shape.len() && a.shape().iter().zip(shape).all(|(s, want)| want.is_none_or(|w| w == *s));
+        if !ok {
+            let want: Vec<String> = shape.iter().map(|s| s.map_or("_".into(), |v| v.to_string())).collect();
+            return Err(Error::format(
+                path,
+                format!("array `{name}` has shape {:?}, expected [{}]", a.shape(), want.join(", ")),
+            ));
+        }
+        if a.iter().any(|v| !v.is_finite()) {
+            return Err(Error::format(path, format!("array `{name}` holds a non-finite value")));
+        }
+        Ok(a)
+    }
+
+    fn to_bytes(&self) -> Result<Vec<u8>> {
+        let raw: Vec<(String, Vec<usize>, Vec<u8>)> = self
+            .arrays
+            .iter()
+            .map(|(k, a)| (k.clone(), a.shape().to_vec(), a.iter().flat_map(|v| v.to_le_bytes()).collect()))
+            .collect();
+        let views = raw
+            .iter()
+            .map(|(k, shape, bytes)| {
+                TensorView::new(Dtype::F64, shape.clone(), bytes)
+                    .map(|v| (k.clone(), v))
+                    .map_err(|e| Error::InvalidData(format!("cannot build tensor `{k}`: {e}")))
+            })
+            .collect::<Result<Vec<_>>>()?;
+        safetensors::serialize(views, None).map_err(|e| Error::InvalidData(format!("cannot serialise weights: {e}")))
+    }
+
+    fn from_bytes(bytes: &[u8], path: &Path) -> Result<Self> {
+        let st = SafeTensors::deserialize(bytes)
+            .map_err(|e| Error::format(path, format!("not a readable safetensors file ({e})")))?;
+        let mut arrays = BTreeMap::new();
+        for (name, view) in st.tensors() {
+            if view.dtype() != Dtype::F64 {
+                return Err(Error::format(path, format!("array `{name}` has dtype {:?}, expected F64", view.dtype())));
+            }
+            let values: Vec<f64> = view
+                .data()
+                .chunks_exact(8)
+                .map(|c| f64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]]))
+                .collect();
+            let a = ArrayD::from_shape_vec(IxDyn(view.shape()), values)
+                .map_err(|e| Error::format(path, format!("array `{name}`: {e}")))?;
+            arrays.insert(name, a);
+        }
+        Ok(Self { arrays })
+    }
+}
+
+/// FNV-1a, 64 bit: detects edited or truncated weights (not a cryptographic hash).
+fn fnv1a64(bytes: &[u8]) -> String {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for &b in bytes {
+        h ^= u64::from(b);
+        h = h.wrapping_mul(0x0100_0000_01b3);
+    }
+    format!("fnv1a64:{h:016x}")
+}
+
+/// Writes a model folder atomically.
+pub fn write_model(dir: &Path, mut manifest: Manifest, arrays: &ArrayStore) -> Result<()> {
+    let bytes = arrays.to_bytes()?;
+    manifest.weights_checksum = fnv1a64(&bytes);
+    let json = serde_json::to_string_pretty(&manifest).map_err(|e| Error::InvalidData(format!("cannot serialise manifest: {e}")))?;
+    write_dir_atomically(dir, |tmp| {
+        std::fs::write(tmp.join(WEIGHTS), &bytes).map_err(|e| Error::io(&tmp.join(WEIGHTS), e))?;
+        std::fs::write(tmp.join(MANIFEST), json.as_bytes()).map_err(|e| Error::io(&tmp.join(MANIFEST), e))
+    })
+}
+
+/// A new manifest for `learner` (checksum filled in by [`write_model`]).
+pub fn manifest(learner: &str, seed: Option<u64>, obs_shape: &[usize], config: serde_json::Value, fit: serde_json::Value) -> Manifest {
+    Manifest {
+        format: FORMAT.into(),
+        format_version: FORMAT_VERSION,
+        learner: learner.into(),
+        ptrank_version: PTRANK_VERSION.into(),
+        seed,
+        obs_shape: obs_shape.to_vec(),
+        config,
+        fit,
+        weights_checksum: String::new(),
+    }
+}
+
+/// Reads and checks a model folder's manifest and arrays.
+pub fn read_model(dir: &Path) -> Result<(Manifest, ArrayStore)> {
+    if !dir.is_dir() {
+        return Err(Error::format(dir, "no such model folder"));
+    }
+    let mpath = dir.join(MANIFEST);
+    let text = std::fs::read_to_string(&mpath).map_err(|e| Error::io(&mpath, e))?;
+    let manifest: Manifest =
+        serde_json::from_str(&text).map_err(|e| Error::format(&mpath, format!("not a valid ptrank manifest ({e})")))?;
+    if manifest.format != FORMAT {
+        return Err(Error::format(&mpath, format!("format is `{}`, expected `{FORMAT}`", manifest.format)));
+    }
+    if manifest.format_version != FORMAT_VERSION {
+        return Err(Error::format(
+            &mpath,
+            format!(
+                "model-file version {} is not supported by ptrank {PTRANK_VERSION} (it reads version {FORMAT_VERSION})",
+                manifest.format_version
+            ),
+        ));
+    }
+    if manifest.obs_shape.is_empty() || manifest.obs_shape.contains(&0) {
+        return Err(Error::format(&mpath, format!("invalid observation shape {:?}", manifest.obs_shape)));
+    }
+    let wpath = dir.join(WEIGHTS);
+    let bytes = std::fs::read(&wpath).map_err(|e| Error::io(&wpath, e))?;
+    let sum = fnv1a64(&bytes);
+    if sum != manifest.weights_checksum {
+        return Err(Error::format(
+            &wpath,
+            format!("checksum {sum} does not match the manifest's {}: the file was truncated or edited", manifest.weights_checksum),
+        ));
+    }
+    let arrays = ArrayStore::from_bytes(&bytes, &wpath)?;
+    Ok((manifest, arrays))
+}

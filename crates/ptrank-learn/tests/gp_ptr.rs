@@ -1,0 +1,148 @@
+//! GP-PTR end to end: recovery on monotone and exploratory demonstrations, determinism, save/load.
+
+use ndarray::Array2;
+use ptrank_core::metrics::spearman_rho;
+use ptrank_core::{Demonstrations, RewardLearner, RewardModel, Trajectory, UncertainReward, rng_from_seed};
+use ptrank_learn::{GpLtrConfig, GpPtrConfig, SavedModel};
+use rand::RngExt;
+use rand_distr::{Distribution, StandardNormal};
+
+const GOAL: [f64; 2] = [1.0, 1.0];
+
+fn true_reward(x: f64, y: f64) -> f64 {
+    let d2 = (x - GOAL[0]).powi(2) + (y - GOAL[1]).powi(2);
+    (-d2 / (2.0 * 0.6f64.powi(2))).exp()
+}
+
+/// Demonstrations that wander (reward goes up and down), then head for the goal and stay.
+fn exploratory_demos(count: usize, seed: u64) -> Demonstrations {
+    let mut rng = rng_from_seed(seed);
+    let mut trajs = Vec::new();
+    for _ in 0..count {
+        let mut p = [rng.random_range(-2.0..2.0), rng.random_range(-2.0..2.0)];
+        let mut rows = Vec::new();
+        let wander = rng.random_range(15..30);
+        for _ in 0..wander {
+            rows.push(p);
+            for v in &mut p {
+                let step: f64 = StandardNormal.sample(&mut rng);
+                *v = (*v + 0.35 * step).clamp(-2.0, 2.0);
+            }
+        }
+        let approach = 8;
+        let from = p;
+        for k in 1..=approach {
+            let a = k as f64 / approach as f64;
+            rows.push([from[0] + a * (GOAL[0] - from[0]), from[1] + a * (GOAL[1] - from[1])]);
+        }
+        for _ in 0..6 {
+            let jx: f64 = StandardNormal.sample(&mut rng);
+            let jy: f64 = StandardNormal.sample(&mut rng);
+            rows.push([GOAL[0] + 0.1 * jx, GOAL[1] + 0.1 * jy]);
+        }
+        let obs = Array2::from_shape_fn((rows.len(), 2), |(t, k)| rows[t][k] as f32);
+        trajs.push(Trajectory::from_states(obs).unwrap());
+    }
+    Demonstrations::new(trajs).unwrap()
+}
+
+/// A regular grid over the whole world.
+fn grid() -> Array2<f32> {
+    let n = 15;
+    Array2::from_shape_fn((n * n, 2), |(i, k)| {
+        let v = if k == 0 { i / n } else { i % n };
+        (-2.0 + 4.0 * v as f64 / (n - 1) as f64) as f32
+    })
+}
+
+fn agreement(model: &dyn RewardModel, states: &Array2<f32>) -> f64 {
+    let pred = model.reward_batch(states.view()).unwrap();
+    let truth: Vec<f64> = states.rows().into_iter().map(|r| true_reward(f64::from(r[0]), f64::from(r[1]))).collect();
+    spearman_rho(pred.as_slice().unwrap(), &truth).unwrap()
+}
+
+fn quick() -> GpPtrConfig {
+    let mut cfg = GpPtrConfig::default();
+    cfg.pairs.pairs = Some(600);
+    cfg.advi.max_iterations = 2000;
+    cfg
+}
+
+#[test]
+fn monotone_demonstrations_are_ranked_like_the_truth() {
+    // States move steadily towards the goal: reward increases along every demonstration.
+    let mut rng = rng_from_seed(11);
+    let trajs = (0..4)
+        .map(|_| {
+            let start = [rng.random_range(-2.0..-1.0f64), rng.random_range(-2.0..2.0f64)];
+            let obs = Array2::from_shape_fn((20, 2), |(t, k)| {
+                let a = t as f64 / 19.0;
+                (start[k] + a * (GOAL[k] - start[k])) as f32
+            });
+            Trajectory::from_states(obs).unwrap()
+        })
+        .collect();
+    let demos = Demonstrations::new(trajs).unwrap();
+    let model = quick().fit(&demos, &mut rng_from_seed(1)).unwrap();
+    let states = demos.stacked_obs();
+    let pred = model.reward_batch(states.view()).unwrap();
+    let truth: Vec<f64> = states.rows().into_iter().map(|r| true_reward(f64::from(r[0]), f64::from(r[1]))).collect();
+    let rho = spearman_rho(pred.as_slice().unwrap(), &truth).unwrap();
+    assert!(rho >= 0.9, "Spearman {rho}");
+}
+
+#[test]
+fn exploratory_demonstrations_beat_time_index_regression() {
+    // Three worlds; held-out states are frames of other exploratory demonstrations there.
+    let (mut sum_ptr, mut sum_ltr) = (0.0, 0.0);
+    for seed in [21u64, 31, 41] {
+        let demos = exploratory_demos(5, seed);
+        let states = exploratory_demos(5, seed + 1).stacked_obs();
+        let ptr = quick().fit(&demos, &mut rng_from_seed(seed)).unwrap();
+        let ltr = GpLtrConfig::default().fit(&demos, &mut rng_from_seed(seed)).unwrap();
+        let (a_ptr, a_ltr) = (agreement(&ptr, &states), agreement(&ltr, &states));
+        eprintln!("world {seed}: held-out Spearman GP-PTR {a_ptr:.3}, GP-LTR {a_ltr:.3}");
+        assert!(a_ptr > a_ltr, "world {seed}: GP-PTR {a_ptr} vs GP-LTR {a_ltr}");
+        sum_ptr += a_ptr;
+        sum_ltr += a_ltr;
+    }
+    assert!(sum_ptr / 3.0 > sum_ltr / 3.0 + 0.08, "mean GP-PTR {} vs GP-LTR {}", sum_ptr / 3.0, sum_ltr / 3.0);
+}
+
+#[test]
+fn same_seed_bit_equal_and_save_load_identical() {
+    let demos = exploratory_demos(2, 5);
+    let mut cfg = quick();
+    cfg.advi.max_iterations = 300;
+    let a = cfg.fit(&demos, &mut rng_from_seed(9)).unwrap();
+    let b = cfg.fit(&demos, &mut rng_from_seed(9)).unwrap();
+    assert_eq!(a.posterior(), b.posterior());
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("model");
+    SavedModel::GpPtr(a.clone()).save(&path, Some(9)).unwrap();
+    let loaded = SavedModel::load(&path).unwrap();
+    let states = grid();
+    let (m1, v1) = a.reward_moments(states.view()).unwrap();
+    let (m2, v2) = loaded.reward_moments(states.view()).unwrap();
+    assert_eq!(m1, m2);
+    assert_eq!(v1, v2);
+    // A second save of the same model writes the same bytes.
+    let path2 = dir.path().join("model2");
+    SavedModel::GpPtr(b).save(&path2, Some(9)).unwrap();
+    assert_eq!(std::fs::read(path.join("weights.safetensors")).unwrap(), std::fs::read(path2.join("weights.safetensors")).unwrap());
+}
+
+#[test]
+fn predictive_variance_grows_away_from_the_data() {
+    let demos = exploratory_demos(2, 6);
+    let mut cfg = quick();
+    cfg.advi.max_iterations = 300;
+    let m = cfg.fit(&demos, &mut rng_from_seed(3)).unwrap();
+    let near = demos.trajectories()[0].obs().slice(ndarray::s![0..1, ..]).to_owned();
+    let far = Array2::from_elem((1, 2), 40.0f32);
+    let (_, vn) = m.reward_moments(near.view()).unwrap();
+    let (mf, vf) = m.reward_moments(far.view()).unwrap();
+    assert!(vf[0] > vn[0]);
+    // Far from all data the GP reverts to its prior: mean 0, variance k(x, x) = 1.
+    assert!(mf[0].abs() < 1e-6 && (vf[0] - 1.0).abs() < 1e-6);
+}
