@@ -1,1 +1,54 @@
-fn main(){}
+//! `ptrank`: learn rewards from exploratory demonstrations by probabilistic temporal ranking.
+
+mod bench;
+mod demo;
+mod fit;
+mod plot;
+mod predict;
+mod progress;
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+#[derive(Debug, Parser)]
+#[command(name = "ptrank", version, about = "Learn reward functions from exploratory demonstrations by probabilistic temporal ranking (PTR)")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Fit a reward model to demonstrations and save it as a model folder.
+    Fit(fit::FitArgs),
+    /// Predict rewards (mean and standard deviation) for every frame.
+    Predict(predict::PredictArgs),
+    /// Kendall τ-b and Spearman ρ of predicted rewards against ground truth.
+    Evaluate(predict::EvaluateArgs),
+    /// The built-in example: grid world, exploratory demonstrations, GP-PTR, figure.
+    Demo(demo::DemoArgs),
+    /// Benchmarks (timings and memory for docs/PERFORMANCE.md).
+    #[command(subcommand)]
+    Bench(bench::BenchCommand),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match &cli.command {
+        Command::Fit(a) => fit::run(a),
+        Command::Predict(a) => predict::run_predict(a),
+        Command::Evaluate(a) => predict::run_evaluate(a),
+        Command::Demo(a) => demo::run(a),
+        Command::Bench(b) => bench::run(b),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            // One line: the chain joined, newlines folded.
+            let msg = format!("{e:#}").replace('\n', " ");
+            eprintln!("error: {msg}");
+            ExitCode::FAILURE
+        }
+    }
+}

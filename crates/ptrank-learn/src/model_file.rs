@@ -127,13 +127,17 @@ fn fnv1a64(bytes: &[u8]) -> String {
     format!("fnv1a64:{h:016x}")
 }
 
-/// Writes a model folder atomically.
-pub fn write_model(dir: &Path, mut manifest: Manifest, arrays: &ArrayStore) -> Result<()> {
+/// Writes a model folder atomically, with optional extra text files (e.g. the resolved
+/// `config.toml`).
+pub fn write_model(dir: &Path, mut manifest: Manifest, arrays: &ArrayStore, extras: &[(&str, String)]) -> Result<()> {
     let bytes = arrays.to_bytes()?;
     manifest.weights_checksum = fnv1a64(&bytes);
     let json = serde_json::to_string_pretty(&manifest).map_err(|e| Error::InvalidData(format!("cannot serialise manifest: {e}")))?;
     write_dir_atomically(dir, |tmp| {
         std::fs::write(tmp.join(WEIGHTS), &bytes).map_err(|e| Error::io(&tmp.join(WEIGHTS), e))?;
+        for (name, text) in extras {
+            std::fs::write(tmp.join(name), text.as_bytes()).map_err(|e| Error::io(&tmp.join(name), e))?;
+        }
         std::fs::write(tmp.join(MANIFEST), json.as_bytes()).map_err(|e| Error::io(&tmp.join(MANIFEST), e))
     })
 }

@@ -30,10 +30,15 @@ impl SavedModel {
 
     /// Writes the model folder atomically.
     pub fn save(&self, dir: &Path, seed: Option<u64>) -> Result<()> {
+        self.save_with(dir, seed, &[])
+    }
+
+    /// Writes the model folder atomically, with extra text files beside the model.
+    pub fn save_with(&self, dir: &Path, seed: Option<u64>, extras: &[(&str, String)]) -> Result<()> {
         let (manifest, store) = match self {
             SavedModel::GpPtr(m) => m.to_files(seed)?,
         };
-        write_model(dir, manifest, &store)
+        write_model(dir, manifest, &store, extras)
     }
 
     /// Shape of one observation the model expects.

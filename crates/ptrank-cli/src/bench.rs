@@ -1,0 +1,247 @@
+//! `ptrank bench`: measurements behind `docs/PERFORMANCE.md`.
+//!
+//! `bench gp-ptr` makes a synthetic exploratory data set with exactly `N` unique 2-D states,
+//! samples comparisons, fits GP-PTR, and writes the inputs (`states.csv`, `pairs.csv`) so a peer
+//! (PyMC, `bench/pymc_gp_ptr.py`) fits the same model on identical data. `bench compare` reads
+//! both outputs and prints the agreement and time ratio.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use clap::{Args, Subcommand};
+use ndarray::Array2;
+use ptrank_core::io::write_file_atomically;
+use ptrank_core::metrics::spearman_rho;
+use ptrank_core::{Demonstrations, PairSampler, Trajectory, rng_from_seed};
+use ptrank_gp::OptimizerKind;
+use ptrank_learn::GpPtrConfig;
+use rand::{Rng, RngExt};
+use rand_distr::{Distribution, StandardNormal};
+use serde::{Deserialize, Serialize};
+
+/// Benchmarks.
+#[derive(Debug, Subcommand)]
+pub enum BenchCommand {
+    /// Time and memory of one GP-PTR fit on N synthetic states.
+    GpPtr(GpPtrBenchArgs),
+    /// Compare a `bench gp-ptr` output folder with a PyMC output folder.
+    Compare(CompareArgs),
+}
+
+/// Arguments of `bench gp-ptr`.
+#[derive(Debug, Args)]
+pub struct GpPtrBenchArgs {
+    /// Number of unique states.
+    #[arg(long)]
+    pub n: usize,
+    /// Comparisons per state.
+    #[arg(long, default_value_t = 5)]
+    pub pairs_per_state: usize,
+    /// Demonstrations the states are split into.
+    #[arg(long, default_value_t = 5)]
+    pub demos: usize,
+    /// Seed of data, comparisons and fit.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Use PyMC's optimiser settings (adagrad-window, lr 1e-3, 10 000 iterations, no early stop).
+    #[arg(long)]
+    pub pymc_settings: bool,
+    /// Only write the inputs; do not fit.
+    #[arg(long)]
+    pub inputs_only: bool,
+    /// Output folder.
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+/// Arguments of `bench compare`.
+#[derive(Debug, Args)]
+pub struct CompareArgs {
+    /// Output folder of `ptrank bench gp-ptr`.
+    #[arg(long)]
+    pub ours: PathBuf,
+    /// Output folder of `bench/pymc_gp_ptr.py`.
+    #[arg(long)]
+    pub pymc: PathBuf,
+}
+
+/// What `bench gp-ptr` measured.
+#[derive(Debug, Serialize, Deserialize)]
+pub struct GpPtrTiming {
+    /// Unique states.
+    pub n_states: usize,
+    /// Comparisons.
+    pub n_pairs: usize,
+    /// ADVI iterations run.
+    pub iterations: usize,
+    /// Whether the convergence check stopped it.
+    pub converged: bool,
+    /// Seconds in the fit (comparisons given, data in memory).
+    pub fit_s: f64,
+    /// Seconds per iteration.
+    pub s_per_iter: f64,
+    /// Mean ELBO over the last 100 iterations.
+    pub final_elbo: f64,
+    /// Peak resident memory of the process, MiB (`VmHWM`).
+    pub peak_rss_mib: Option<f64>,
+    /// Optimiser settings used.
+    pub settings: String,
+}
+
+/// Synthetic exploratory demonstrations in 2-D: a random walk, then a straight approach to a
+/// goal at (1, 1), then small motions around it. Continuous, so every state is unique.
+pub fn synthetic_exploratory(total: usize, demos: usize, rng: &mut dyn Rng) -> Result<Demonstrations> {
+    if demos == 0 || total < 2 * demos {
+        bail!("need at least 2 frames per demonstration ({total} frames for {demos} demonstrations)");
+    }
+    let mut trajs = Vec::with_capacity(demos);
+    for d in 0..demos {
+        let len = total / demos + usize::from(d < total % demos);
+        let approach = (len / 4).max(1);
+        let settle = (len / 8).max(1).min(len - approach);
+        let wander = len - approach - settle;
+        let mut p = [rng.random_range(-2.0..2.0), rng.random_range(-2.0..2.0)];
+        let mut rows: Vec<[f64; 2]> = Vec::with_capacity(len);
+        for _ in 0..wander {
+            rows.push(p);
+            for v in &mut p {
+                let s: f64 = StandardNormal.sample(&mut *rng);
+                *v = (*v + 0.3 * s).clamp(-2.5, 2.5);
+            }
+        }
+        let from = p;
+        for k in 1..=approach {
+            let a = k as f64 / approach as f64;
+            rows.push([from[0] + a * (1.0 - from[0]), from[1] + a * (1.0 - from[1])]);
+        }
+        for _ in 0..settle {
+            let (a, b): (f64, f64) = (StandardNormal.sample(&mut *rng), StandardNormal.sample(&mut *rng));
+            rows.push([1.0 + 0.1 * a, 1.0 + 0.1 * b]);
+        }
+        let obs = Array2::from_shape_fn((rows.len(), 2), |(t, k)| rows[t][k] as f32);
+        trajs.push(Trajectory::from_states(obs)?);
+    }
+    Ok(Demonstrations::new(trajs)?)
+}
+
+fn peak_rss_mib() -> Option<f64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb / 1024.0)
+}
+
+fn write_text(path: &Path, text: &str) -> Result<()> {
+    write_file_atomically(path, |w| w.write_all(text.as_bytes()).map_err(|e| ptrank_core::Error::io(path, e)))?;
+    Ok(())
+}
+
+fn run_gp_ptr(args: &GpPtrBenchArgs) -> Result<()> {
+    let mut rng = rng_from_seed(args.seed);
+    let demos = synthetic_exploratory(args.n, args.demos, &mut rng)?;
+    let sampler = PairSampler { pairs: Some(args.pairs_per_state * args.n), ..PairSampler::default() };
+    let comparisons = sampler.sample(&demos, &mut rng)?;
+    std::fs::create_dir_all(&args.out).with_context(|| format!("{}: cannot create", args.out.display()))?;
+    let states = demos.stacked_obs();
+    let mut s = String::from("x0,x1\n");
+    for r in states.rows() {
+        s.push_str(&format!("{},{}\n", f64::from(r[0]), f64::from(r[1])));
+    }
+    write_text(&args.out.join("states.csv"), &s)?;
+    let mut p = String::from("i,j,g\n");
+    let mut c = String::from("demo,t1,t2,g\n");
+    for cmp in comparisons.iter() {
+        let (i, j) = (demos.global_index(cmp.demo, cmp.t1), demos.global_index(cmp.demo, cmp.t2));
+        p.push_str(&format!("{i},{j},{}\n", u8::from(cmp.g)));
+        c.push_str(&format!("{},{},{},{}\n", cmp.demo, cmp.t1, cmp.t2, u8::from(cmp.g)));
+    }
+    write_text(&args.out.join("pairs.csv"), &p)?;
+    write_text(&args.out.join("comparisons.csv"), &c)?;
+    if args.inputs_only {
+        println!("inputs written to {}", args.out.display());
+        return Ok(());
+    }
+    let mut config = GpPtrConfig::default();
+    let settings = if args.pymc_settings {
+        config.advi.optimizer = OptimizerKind::AdagradWindow;
+        config.advi.learning_rate = 1e-3;
+        config.advi.max_iterations = 10_000;
+        config.advi.tolerance = 0.0;
+        "adagrad-window lr 1e-3, 10000 iterations".to_string()
+    } else {
+        format!("adam lr {}, up to {} iterations, tolerance {}", config.advi.learning_rate, config.advi.max_iterations, config.advi.tolerance)
+    };
+    let start = Instant::now();
+    let model = config.fit_comparisons(&demos, &comparisons, &mut rng, &mut ptrank_core::Silent)?;
+    let fit_s = start.elapsed().as_secs_f64();
+    let r = model.report();
+    if r.unique_states != args.n {
+        bail!("expected {} unique states, got {}", args.n, r.unique_states);
+    }
+    let mut out = String::from("reward\n");
+    for v in &model.posterior().reward_mean {
+        out.push_str(&format!("{v}\n"));
+    }
+    write_text(&args.out.join("rewards.csv"), &out)?;
+    let timing = GpPtrTiming {
+        n_states: r.unique_states,
+        n_pairs: r.comparisons,
+        iterations: r.iterations,
+        converged: r.converged,
+        fit_s,
+        s_per_iter: fit_s / r.iterations as f64,
+        final_elbo: r.final_elbo,
+        peak_rss_mib: peak_rss_mib(),
+        settings,
+    };
+    write_text(&args.out.join("timing.json"), &serde_json::to_string_pretty(&timing)?)?;
+    println!("{}", serde_json::to_string(&timing)?);
+    Ok(())
+}
+
+fn read_rewards(path: &Path) -> Result<Vec<f64>> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("{}: cannot read", path.display()))?;
+    text.lines()
+        .skip(1)
+        .filter(|l| !l.trim().is_empty())
+        .map(|l| l.trim().parse::<f64>().with_context(|| format!("{}: `{l}` is not a number", path.display())))
+        .collect()
+}
+
+fn run_compare(args: &CompareArgs) -> Result<()> {
+    let ours = read_rewards(&args.ours.join("rewards.csv"))?;
+    let theirs = read_rewards(&args.pymc.join("rewards.csv"))?;
+    if ours.len() != theirs.len() {
+        bail!("{} rewards here but {} from PyMC", ours.len(), theirs.len());
+    }
+    let rho = spearman_rho(&ours, &theirs).unwrap_or(f64::NAN);
+    let ot: GpPtrTiming = serde_json::from_str(&std::fs::read_to_string(args.ours.join("timing.json"))?)?;
+    let pt: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(args.pymc.join("timing.json"))?)?;
+    let p_iter = pt["s_per_iter"].as_f64().unwrap_or(f64::NAN);
+    let p_iters = pt["iterations"].as_f64().unwrap_or(f64::NAN);
+    let p_fit = p_iter * 10_000.0;
+    println!(
+        "| {} | {} | {:.3} s ({} it, {:.2} ms/it) | {:.1} MiB | {:.1} s ({:.2} ms/it × 10 000; ran {} it) | {:.0}× | {:.3} |",
+        ot.n_states,
+        ot.n_pairs,
+        ot.fit_s,
+        ot.iterations,
+        1e3 * ot.s_per_iter,
+        ot.peak_rss_mib.unwrap_or(f64::NAN),
+        p_fit,
+        1e3 * p_iter,
+        p_iters,
+        p_fit / ot.fit_s,
+        rho
+    );
+    Ok(())
+}
+
+/// Runs a bench subcommand.
+pub fn run(cmd: &BenchCommand) -> Result<()> {
+    match cmd {
+        BenchCommand::GpPtr(a) => run_gp_ptr(a),
+        BenchCommand::Compare(a) => run_compare(a),
+    }
+}

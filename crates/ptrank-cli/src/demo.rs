@@ -1,0 +1,134 @@
+//! `ptrank demo`: the embedded default main job.
+//!
+//! A grid world with a hidden Gaussian attractor; a GP model-predictive explorer makes
+//! exploratory demonstrations (it searches before it finds the goal); GP-PTR learns a reward
+//! from the frame order alone; agreement with the true reward is printed and a figure drawn.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{Result, bail};
+use clap::Args;
+use ptrank_core::io::npz::write_npz;
+use ptrank_core::io::write_file_atomically;
+use ptrank_core::metrics::{kendall_tau_b, spearman_rho};
+use ptrank_core::{Demonstrations, RewardLearner, RewardModel, Trajectory, UncertainReward, rng_from_seed};
+use ptrank_envs::GridWorld;
+use ptrank_learn::{GpLtrConfig, GpPtrConfig, SavedModel};
+use ptrank_policy::GpMpcExplorer;
+
+use crate::plot::{Panel, grid_panels};
+use crate::progress::BarObserver;
+
+/// Run the built-in grid-world example end to end.
+#[derive(Debug, Args)]
+pub struct DemoArgs {
+    /// Seed of the world, the demonstrations and the fit.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Cells per side of the grid.
+    #[arg(long, default_value_t = 10)]
+    pub size: usize,
+    /// Number of exploratory demonstrations.
+    #[arg(long, default_value_t = 5)]
+    pub demos: usize,
+    /// Output folder for the figure, demonstrations, model and rewards.
+    #[arg(long, default_value = "ptrank-demo")]
+    pub out: PathBuf,
+}
+
+/// Runs `ptrank demo`.
+pub fn run(args: &DemoArgs) -> Result<()> {
+    if args.size < 3 || args.size > 40 {
+        bail!("--size must be between 3 and 40");
+    }
+    if args.demos == 0 {
+        bail!("--demos must be at least 1");
+    }
+    let start = Instant::now();
+    let mut rng = rng_from_seed(args.seed);
+    let world = GridWorld::random(args.size, &mut rng);
+    let explorer = GpMpcExplorer::default();
+    let mut paths = Vec::new();
+    let mut trajs = Vec::new();
+    while paths.len() < args.demos {
+        let from = world.random_cell(&mut rng);
+        if from == world.goal {
+            continue;
+        }
+        let path = explorer.demonstrate(&world, from, &mut rng)?;
+        let rewards = path.iter().map(|&c| world.reward(c)).collect();
+        trajs.push(Trajectory::from_states(GridWorld::observe_all(&path))?.with_rewards(rewards)?);
+        paths.push(path);
+    }
+    let demos = Demonstrations::new(trajs)?;
+    println!(
+        "grid world {0}×{0}, goal at {1:?}; {2} exploratory demonstrations from the GP-MPC explorer, {3} frames (lengths {4:?})",
+        args.size,
+        world.goal,
+        demos.len(),
+        demos.total_frames(),
+        paths.iter().map(Vec::len).collect::<Vec<_>>()
+    );
+
+    let config = GpPtrConfig::default();
+    let mut bar = BarObserver::new("GP-PTR ADVI", config.advi.max_iterations);
+    let model = config.fit_observed(&demos, &mut rng, &mut bar)?;
+    let ltr = GpLtrConfig::default().fit(&demos, &mut rng)?;
+
+    let cells = world.cells();
+    let grid = GridWorld::observe_all(&cells);
+    let truth: Vec<f64> = cells.iter().map(|&c| world.reward(c)).collect();
+    let (mean, var) = model.reward_moments(grid.view())?;
+    let ltr_mean = ltr.reward_batch(grid.view())?;
+    let mut visited: Vec<usize> = paths.iter().flatten().map(|&(x, y)| x * args.size + y).collect();
+    visited.sort_unstable();
+    visited.dedup();
+    let pick = |v: &[f64], idx: &[usize]| idx.iter().map(|&i| v[i]).collect::<Vec<f64>>();
+    let fmt = |x: Option<f64>| x.map_or("n/a".into(), |v| format!("{v:.3}"));
+    let m = mean.to_vec();
+    let l = ltr_mean.to_vec();
+    println!("agreement with the true reward (Kendall τ-b / Spearman ρ):");
+    for (name, pred) in [("GP-PTR", &m), ("GP-LTR (time-index baseline)", &l)] {
+        println!(
+            "  {name:<29} all {} cells: {} / {}   visited {} cells: {} / {}",
+            cells.len(),
+            fmt(kendall_tau_b(pred, &truth)),
+            fmt(spearman_rho(pred, &truth)),
+            visited.len(),
+            fmt(kendall_tau_b(&pick(pred, &visited), &pick(&truth, &visited))),
+            fmt(spearman_rho(&pick(pred, &visited), &pick(&truth, &visited)))
+        );
+    }
+
+    std::fs::create_dir_all(&args.out).map_err(|e| anyhow::anyhow!("{}: {e}", args.out.display()))?;
+    write_npz(&args.out.join("demos.npz"), &demos)?;
+    SavedModel::GpPtr(model).save(&args.out.join("model"), Some(args.seed))?;
+    write_file_atomically(&args.out.join("cells.csv"), |w| {
+        let mut text = String::from("x,y,true_reward,reward_mean,reward_std\n");
+        for (i, &(x, y)) in cells.iter().enumerate() {
+            text.push_str(&format!("{x},{y},{},{},{}\n", truth[i], mean[i], var[i].sqrt()));
+        }
+        w.write_all(text.as_bytes()).map_err(|e| ptrank_core::Error::io(&args.out.join("cells.csv"), e))
+    })?;
+    let figure = args.out.join("demo.png");
+    let std: Vec<f64> = var.iter().map(|v| v.sqrt()).collect();
+    grid_panels(
+        &figure,
+        args.size,
+        &[
+            Panel { title: "true reward".into(), values: &truth },
+            Panel { title: "GP-PTR mean".into(), values: &m },
+            Panel { title: "GP-PTR std".into(), values: &std },
+            Panel { title: "GP-LTR".into(), values: &l },
+        ],
+        &paths,
+        world.goal,
+    )?;
+    println!(
+        "wrote {0}/demo.png, {0}/demos.npz, {0}/model/, {0}/cells.csv in {1:.1}s",
+        args.out.display(),
+        start.elapsed().as_secs_f64()
+    );
+    Ok(())
+}
