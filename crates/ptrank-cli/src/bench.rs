@@ -170,7 +170,10 @@ fn run_gp_ptr(args: &GpPtrBenchArgs) -> Result<()> {
         config.advi.tolerance = 0.0;
         "adagrad-window lr 1e-3, 10000 iterations".to_string()
     } else {
-        format!("adam lr {}, up to {} iterations, tolerance {}", config.advi.learning_rate, config.advi.max_iterations, config.advi.tolerance)
+        format!(
+            "adam lr {}, up to {} iterations, tolerance {}",
+            config.advi.learning_rate, config.advi.max_iterations, config.advi.tolerance
+        )
     };
     let start = Instant::now();
     let model = config.fit_comparisons(&demos, &comparisons, &mut rng, &mut ptrank_core::Silent)?;

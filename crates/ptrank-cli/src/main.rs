@@ -12,7 +12,11 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 #[derive(Debug, Parser)]
-#[command(name = "ptrank", version, about = "Learn reward functions from exploratory demonstrations by probabilistic temporal ranking (PTR)")]
+#[command(
+    name = "ptrank",
+    version,
+    about = "Learn reward functions from exploratory demonstrations by probabilistic temporal ranking (PTR)"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,

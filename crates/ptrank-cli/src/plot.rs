@@ -22,7 +22,13 @@ pub struct Panel<'a> {
 }
 
 /// Draws panels side by side for a `size × size` grid, with `paths` in red and `goal` marked.
-pub fn grid_panels(path: &Path, size: usize, panels: &[Panel<'_>], paths: &[Vec<(usize, usize)>], goal: (usize, usize)) -> Result<()> {
+pub fn grid_panels(
+    path: &Path,
+    size: usize,
+    panels: &[Panel<'_>],
+    paths: &[Vec<(usize, usize)>],
+    goal: (usize, usize),
+) -> Result<()> {
     ensure_font();
     let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
     let tmp = dir.join(format!(".{}.tmp.png", path.file_name().and_then(|n| n.to_str()).unwrap_or("figure")));
@@ -34,7 +40,13 @@ pub fn grid_panels(path: &Path, size: usize, panels: &[Panel<'_>], paths: &[Vec<
     std::fs::rename(&tmp, path).with_context(|| format!("{}: cannot write figure", path.display()))
 }
 
-fn draw(file: &Path, size: usize, panels: &[Panel<'_>], paths: &[Vec<(usize, usize)>], goal: (usize, usize)) -> Result<()> {
+fn draw(
+    file: &Path,
+    size: usize,
+    panels: &[Panel<'_>],
+    paths: &[Vec<(usize, usize)>],
+    goal: (usize, usize),
+) -> Result<()> {
     let (w, h) = (420 * panels.len() as u32, 460);
     let root = BitMapBackend::new(file, (w, h)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| anyhow!("drawing failed: {e}"))?;

@@ -1,7 +1,7 @@
 //! `ptrank predict` and `ptrank evaluate`.
 
 use std::collections::HashMap;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Result, bail};
 use clap::Args;
@@ -49,7 +49,7 @@ pub struct EvaluateArgs {
     pub color: bool,
 }
 
-fn load(model: &PathBuf, obs: &PathBuf, color: bool) -> Result<(SavedModel, Demonstrations)> {
+fn load(model: &Path, obs: &Path, color: bool) -> Result<(SavedModel, Demonstrations)> {
     let model = SavedModel::load(model)?;
     let demos = read_demonstrations(obs, &ReadOptions { keep_color: color })?;
     if demos.obs_shape() != model.obs_shape() {

@@ -11,6 +11,9 @@ pub fn kendall_tau_b(x: &[f64], y: &[f64]) -> Option<f64> {
     if n != y.len() || n < 2 || x.iter().chain(y).any(|v| v.is_nan()) {
         return None;
     }
+    // `+ 0.0` maps −0.0 to 0.0: `total_cmp` would order them, `==` calls them tied.
+    let x: Vec<f64> = x.iter().map(|v| v + 0.0).collect();
+    let y: Vec<f64> = y.iter().map(|v| v + 0.0).collect();
     let mut idx: Vec<usize> = (0..n).collect();
     idx.sort_by(|&a, &b| x[a].total_cmp(&x[b]).then(y[a].total_cmp(&y[b])));
     let xs: Vec<f64> = idx.iter().map(|&i| x[i]).collect();
@@ -85,6 +88,7 @@ fn merge_count(v: &mut [f64]) -> u64 {
 /// Average ranks (1-based), ties sharing the mean of their positions.
 pub fn average_ranks(x: &[f64]) -> Vec<f64> {
     let n = x.len();
+    let x: Vec<f64> = x.iter().map(|v| v + 0.0).collect();
     let mut idx: Vec<usize> = (0..n).collect();
     idx.sort_by(|&a, &b| x[a].total_cmp(&x[b]));
     let mut ranks = vec![0.0; n];
@@ -160,5 +164,9 @@ mod tests {
         assert_eq!(kendall_tau_b(&[1.0], &[2.0]), None);
         assert_eq!(spearman_rho(&[1.0, 1.0], &[1.0, 2.0]), None);
         assert_eq!(average_ranks(&[3.0, 1.0, 3.0]), vec![2.5, 1.0, 2.5]);
+        // −0.0 and 0.0 are one value.
+        assert_eq!(average_ranks(&[-0.0, 0.0, 1.0]), vec![1.5, 1.5, 3.0]);
+        let tau = kendall_tau_b(&[-0.0, 0.0, 1.0, 2.0], &[3.0, 1.0, 2.0, 4.0]).unwrap();
+        assert!((tau - brute_tau(&[0.0, 0.0, 1.0, 2.0], &[3.0, 1.0, 2.0, 4.0])).abs() < 1e-12);
     }
 }

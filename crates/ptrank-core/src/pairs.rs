@@ -56,17 +56,16 @@ impl Comparisons {
 
     /// Reads a `demo,t1,t2,g` CSV (header required; `g` is 0 or 1, 1 when `t2` is preferred).
     pub fn read_csv(path: &Path, demos: &Demonstrations) -> Result<Self> {
-        let mut reader = csv::ReaderBuilder::new()
-            .trim(csv::Trim::All)
-            .from_path(path)
-            .map_err(|e| csv_error(path, e))?;
+        let mut reader =
+            csv::ReaderBuilder::new().trim(csv::Trim::All).from_path(path).map_err(|e| csv_error(path, e))?;
         let headers = reader.headers().map_err(|e| csv_error(path, e))?.clone();
         let want = ["demo", "t1", "t2", "g"];
         let mut cols = [0usize; 4];
         for (k, name) in want.iter().enumerate() {
-            cols[k] = headers.iter().position(|h| h == *name).ok_or_else(|| {
-                Error::format(path, format!("missing column `{name}` (expected demo,t1,t2,g)"))
-            })?;
+            cols[k] = headers
+                .iter()
+                .position(|h| h == *name)
+                .ok_or_else(|| Error::format(path, format!("missing column `{name}` (expected demo,t1,t2,g)")))?;
         }
         let mut list = Vec::new();
         for (row, rec) in reader.records().enumerate() {

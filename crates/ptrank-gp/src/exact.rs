@@ -77,7 +77,8 @@ pub fn log_marginal_likelihood(
     }
     let chol = Cholesky::new(&c, "the GP covariance K + noise·I")?;
     let alpha = chol.solve_vec(y);
-    let value = -0.5 * y.iter().zip(&alpha).map(|(a, b)| a * b).sum::<f64>() - 0.5 * chol.log_det() - 0.5 * n as f64 * LN_2PI;
+    let value =
+        -0.5 * y.iter().zip(&alpha).map(|(a, b)| a * b).sum::<f64>() - 0.5 * chol.log_det() - 0.5 * n as f64 * LN_2PI;
     let cinv = chol.inverse();
     let (mut gl, mut gv) = (0.0, 0.0);
     for j in 0..n {
@@ -177,7 +178,10 @@ fn projected_ascent(
     for _ in 0..200 {
         let mut improved = false;
         while step > 1e-10 {
-            let trial = project([t[0] + step * g[0] * f64::from(u8::from(free[0])), t[1] + step * g[1] * f64::from(u8::from(free[1]))]);
+            let trial = project([
+                t[0] + step * g[0] * f64::from(u8::from(free[0])),
+                t[1] + step * g[1] * f64::from(u8::from(free[1])),
+            ]);
             if trial == t {
                 break;
             }
@@ -225,9 +229,8 @@ impl ExactGp {
         let mean = (0..xs.nrows())
             .map(|j| self.y_offset + (0..n).map(|i| kstar[(i, j)] * self.alpha[i]).sum::<f64>())
             .collect();
-        let var = (0..xs.nrows())
-            .map(|j| (prior - (0..n).map(|i| v[(i, j)] * v[(i, j)]).sum::<f64>()).max(0.0))
-            .collect();
+        let var =
+            (0..xs.nrows()).map(|j| (prior - (0..n).map(|i| v[(i, j)] * v[(i, j)]).sum::<f64>()).max(0.0)).collect();
         Ok((mean, var))
     }
 
@@ -282,7 +285,16 @@ mod tests {
         let ys = y.to_vec();
         let grid_best = (0..400)
             .map(|i| 0.05f64.ln() + (20f64.ln() - 0.05f64.ln()) * i as f64 / 399.0)
-            .map(|t| log_marginal_likelihood(&dist, &ys, Kernel { kind: KernelKind::Rbf, log_lengthscale: t, log_variance: 0.0 }, 1e-4).unwrap().0)
+            .map(|t| {
+                log_marginal_likelihood(
+                    &dist,
+                    &ys,
+                    Kernel { kind: KernelKind::Rbf, log_lengthscale: t, log_variance: 0.0 },
+                    1e-4,
+                )
+                .unwrap()
+                .0
+            })
             .fold(f64::NEG_INFINITY, f64::max);
         assert!(gp.log_marginal_likelihood() >= grid_best - 1e-6);
         // A tight upper bound is respected.

@@ -76,7 +76,12 @@ impl GpPtrConfig {
     }
 
     /// Fits on comparisons sampled by [`GpPtrConfig::pairs`], reporting progress.
-    pub fn fit_observed(&self, demos: &Demonstrations, rng: &mut dyn Rng, observer: &mut dyn Observer) -> Result<GpPtr> {
+    pub fn fit_observed(
+        &self,
+        demos: &Demonstrations,
+        rng: &mut dyn Rng,
+        observer: &mut dyn Observer,
+    ) -> Result<GpPtr> {
         self.validate()?;
         let comparisons = self.pairs.sample(demos, rng)?;
         self.fit_comparisons(demos, &comparisons, rng, observer)
@@ -117,7 +122,12 @@ impl GpPtrConfig {
             final_elbo: tail.iter().sum::<f64>() / tail.len().max(1) as f64,
             lengthscale: posterior.log_lengthscale.0.exp(),
         };
-        Ok(GpPtr { config: self.clone(), obs_shape: demos.obs_shape().to_vec(), predictor: PtrPredictor::new(posterior)?, report })
+        Ok(GpPtr {
+            config: self.clone(),
+            obs_shape: demos.obs_shape().to_vec(),
+            predictor: PtrPredictor::new(posterior)?,
+            report,
+        })
     }
 }
 
@@ -250,4 +260,3 @@ impl UncertainReward for GpPtr {
         Ok(self.predictor.predict(z.view())?)
     }
 }
-

@@ -30,5 +30,5 @@ pub mod saved;
 
 pub use gp_ptr::{FitReport, GpPtr, GpPtrConfig};
 pub use ltr::{GpLtr, GpLtrConfig};
-pub use saved::SavedModel;
 pub use ptrank_core::RewardLearner;
+pub use saved::SavedModel;

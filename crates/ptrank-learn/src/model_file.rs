@@ -61,10 +61,7 @@ impl ArrayStore {
 
     /// Takes an array, checking its shape against `shape` (`None` entries match any length).
     pub fn take(&mut self, name: &str, shape: &[Option<usize>], path: &Path) -> Result<ArrayD<f64>> {
-        let a = self
-            .arrays
-            .remove(name)
-            .ok_or_else(|| Error::format(path, format!("array `{name}` is missing")))?;
+        let a = self.arrays.remove(name).ok_or_else(|| Error::format(path, format!("array `{name}` is missing")))?;
         let ok = a.ndim() == shape.len() && a.shape().iter().zip(shape).all(|(s, want)| want.is_none_or(|w| w == *s));
         if !ok {
             let want: Vec<String> = shape.iter().map(|s| s.map_or("_".into(), |v| v.to_string())).collect();
@@ -132,7 +129,8 @@ fn fnv1a64(bytes: &[u8]) -> String {
 pub fn write_model(dir: &Path, mut manifest: Manifest, arrays: &ArrayStore, extras: &[(&str, String)]) -> Result<()> {
     let bytes = arrays.to_bytes()?;
     manifest.weights_checksum = fnv1a64(&bytes);
-    let json = serde_json::to_string_pretty(&manifest).map_err(|e| Error::InvalidData(format!("cannot serialise manifest: {e}")))?;
+    let json = serde_json::to_string_pretty(&manifest)
+        .map_err(|e| Error::InvalidData(format!("cannot serialise manifest: {e}")))?;
     write_dir_atomically(dir, |tmp| {
         std::fs::write(tmp.join(WEIGHTS), &bytes).map_err(|e| Error::io(&tmp.join(WEIGHTS), e))?;
         for (name, text) in extras {
@@ -143,7 +141,13 @@ pub fn write_model(dir: &Path, mut manifest: Manifest, arrays: &ArrayStore, extr
 }
 
 /// A new manifest for `learner` (checksum filled in by [`write_model`]).
-pub fn manifest(learner: &str, seed: Option<u64>, obs_shape: &[usize], config: serde_json::Value, fit: serde_json::Value) -> Manifest {
+pub fn manifest(
+    learner: &str,
+    seed: Option<u64>,
+    obs_shape: &[usize],
+    config: serde_json::Value,
+    fit: serde_json::Value,
+) -> Manifest {
     Manifest {
         format: FORMAT.into(),
         format_version: FORMAT_VERSION,
@@ -163,6 +167,9 @@ pub fn read_model(dir: &Path) -> Result<(Manifest, ArrayStore)> {
         return Err(Error::format(dir, "no such model folder"));
     }
     let mpath = dir.join(MANIFEST);
+    if !mpath.is_file() {
+        return Err(Error::format(dir, format!("not a ptrank model folder (no {MANIFEST})")));
+    }
     let text = std::fs::read_to_string(&mpath).map_err(|e| Error::io(&mpath, e))?;
     let manifest: Manifest =
         serde_json::from_str(&text).map_err(|e| Error::format(&mpath, format!("not a valid ptrank manifest ({e})")))?;
@@ -187,7 +194,10 @@ pub fn read_model(dir: &Path) -> Result<(Manifest, ArrayStore)> {
     if sum != manifest.weights_checksum {
         return Err(Error::format(
             &wpath,
-            format!("checksum {sum} does not match the manifest's {}: the file was truncated or edited", manifest.weights_checksum),
+            format!(
+                "checksum {sum} does not match the manifest's {}: the file was truncated or edited",
+                manifest.weights_checksum
+            ),
         ));
     }
     let arrays = ArrayStore::from_bytes(&bytes, &wpath)?;

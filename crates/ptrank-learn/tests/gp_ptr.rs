@@ -1,5 +1,7 @@
 //! GP-PTR end to end: recovery on monotone and exploratory demonstrations, determinism, save/load.
 
+#![allow(clippy::unwrap_used)]
+
 use ndarray::Array2;
 use ptrank_core::metrics::spearman_rho;
 use ptrank_core::{Demonstrations, RewardLearner, RewardModel, Trajectory, UncertainReward, rng_from_seed};
@@ -129,7 +131,10 @@ fn same_seed_bit_equal_and_save_load_identical() {
     // A second save of the same model writes the same bytes.
     let path2 = dir.path().join("model2");
     SavedModel::GpPtr(b).save(&path2, Some(9)).unwrap();
-    assert_eq!(std::fs::read(path.join("weights.safetensors")).unwrap(), std::fs::read(path2.join("weights.safetensors")).unwrap());
+    assert_eq!(
+        std::fs::read(path.join("weights.safetensors")).unwrap(),
+        std::fs::read(path2.join("weights.safetensors")).unwrap()
+    );
 }
 
 #[test]

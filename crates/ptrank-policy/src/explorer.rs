@@ -50,7 +50,10 @@ impl GpMpcExplorer {
         let mut seen: Vec<Cell> = vec![start];
         let mut here = start;
         while here != world.goal && path.len() <= cap {
-            let x = Array2::from_shape_fn((seen.len(), 2), |(i, k)| if k == 0 { seen[i].0 as f64 } else { seen[i].1 as f64 });
+            let x = Array2::from_shape_fn(
+                (seen.len(), 2),
+                |(i, k)| if k == 0 { seen[i].0 as f64 } else { seen[i].1 as f64 },
+            );
             let y: Array1<f64> = seen.iter().map(|&c| world.reward(c)).collect();
             let gp = self.gp.fit(x.view(), y.view())?;
             let (mean, var) = gp.predict(grid.view())?;

@@ -30,7 +30,8 @@ pub fn write_dir_atomically(path: &Path, fill: impl FnOnce(&Path) -> Result<()>)
         if !path.is_dir() {
             return Err(Error::format(path, "exists and is not a folder; refusing to replace it"));
         }
-        let old = tempfile::Builder::new().prefix(".ptrank-old-").tempdir_in(parent).map_err(|e| Error::io(parent, e))?;
+        let old =
+            tempfile::Builder::new().prefix(".ptrank-old-").tempdir_in(parent).map_err(|e| Error::io(parent, e))?;
         let backup = old.path().join("previous");
         std::fs::rename(path, &backup).map_err(|e| Error::io(path, e))?;
         std::fs::rename(tmp.keep(), path).map_err(|e| Error::io(path, e))?;

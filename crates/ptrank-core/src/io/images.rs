@@ -34,10 +34,7 @@ pub fn read_frame_folder(dir: &Path, options: &ReadOptions) -> Result<Trajectory
         .collect();
     natural_sort_paths(&mut frames);
     if frames.len() < 2 {
-        return Err(Error::format(
-            dir,
-            format!("holds {} frame; a demonstration needs at least 2", frames.len()),
-        ));
+        return Err(Error::format(dir, format!("holds {} frame; a demonstration needs at least 2", frames.len())));
     }
     let mut shape: Option<Vec<usize>> = None;
     let mut data: Vec<f32> = Vec::new();
@@ -45,11 +42,8 @@ pub fn read_frame_folder(dir: &Path, options: &ReadOptions) -> Result<Trajectory
         let img = image::open(frame).map_err(|e| Error::format(frame, format!("cannot decode image: {e}")))?;
         let (w, h) = (img.width() as usize, img.height() as usize);
         let color = options.keep_color && img.color().has_color();
-        let (this_shape, pixels) = if color {
-            (vec![h, w, 3], img.to_rgb32f().into_raw())
-        } else {
-            (vec![h, w], img.to_luma32f().into_raw())
-        };
+        let (this_shape, pixels) =
+            if color { (vec![h, w, 3], img.to_rgb32f().into_raw()) } else { (vec![h, w], img.to_luma32f().into_raw()) };
         match &shape {
             None => shape = Some(this_shape),
             Some(s) if *s != this_shape => {

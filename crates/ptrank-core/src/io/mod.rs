@@ -70,10 +70,7 @@ fn read_folder(dir: &Path, options: &ReadOptions) -> Result<Demonstrations> {
     natural_sort_paths(&mut csvs);
     let frame_dirs: Vec<_> = subdirs.into_iter().filter(|d| images::has_images(d)).collect();
     let trajectories = match (frame_dirs.is_empty(), csvs.is_empty()) {
-        (false, _) => frame_dirs
-            .iter()
-            .map(|d| images::read_frame_folder(d, options))
-            .collect::<Result<Vec<_>>>()?,
+        (false, _) => frame_dirs.iter().map(|d| images::read_frame_folder(d, options)).collect::<Result<Vec<_>>>()?,
         (true, false) => csvs.iter().map(|p| table::read_csv_trajectory(p)).collect::<Result<Vec<_>>>()?,
         (true, true) if images_here > 0 => {
             return Err(Error::format(

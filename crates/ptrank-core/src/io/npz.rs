@@ -83,7 +83,10 @@ pub fn read_npz(path: &Path) -> Result<Demonstrations> {
     let keys = names(&mut npz, path)?;
     let has = |k: &str| keys.iter().any(|n| n == k);
     if !has("obs") {
-        return Err(Error::format(path, "no `obs` array (expected ptrank's `obs` + `lengths`, or imitation's `obs` + `indices`)"));
+        return Err(Error::format(
+            path,
+            "no `obs` array (expected ptrank's `obs` + `lengths`, or imitation's `obs` + `indices`)",
+        ));
     }
     if has("lengths") {
         read_ptrank(&mut npz, path, &has)
@@ -126,10 +129,7 @@ fn split_lengths(lengths: &[i64], total: usize, path: &Path) -> Result<Vec<usize
         return Err(Error::format(path, "`lengths` is empty: no demonstrations"));
     }
     if sum != total {
-        return Err(Error::format(
-            path,
-            format!("`lengths` sum to {sum} but `obs` has {total} rows"),
-        ));
+        return Err(Error::format(path, format!("`lengths` sum to {sum} but `obs` has {total} rows")));
     }
     Ok(out)
 }
@@ -177,7 +177,10 @@ fn read_imitation(npz: &mut Npz, path: &Path, has: &dyn Fn(&str) -> bool) -> Res
     let indices = read_ints(npz, path, "indices")?;
     let n = indices.len() + 1;
     if obs.nrows() < n {
-        return Err(Error::format(path, format!("`obs` has {} rows, fewer than the {n} trajectories `indices` implies", obs.nrows())));
+        return Err(Error::format(
+            path,
+            format!("`obs` has {} rows, fewer than the {n} trajectories `indices` implies", obs.nrows()),
+        ));
     }
     // Transition counts per trajectory: obs holds one extra row per trajectory.
     let transitions = obs.nrows() - n;
@@ -196,14 +199,18 @@ fn read_imitation(npz: &mut Npz, path: &Path, has: &dyn Fn(&str) -> bool) -> Res
         if let Some(a) = a
             && a.nrows() != transitions
         {
-            return Err(Error::format(path, format!("`{key}` has {} rows but `obs` implies {transitions} transitions", a.nrows())));
+            return Err(Error::format(
+                path,
+                format!("`{key}` has {} rows but `obs` implies {transitions} transitions", a.nrows()),
+            ));
         }
     }
     let mut trajs = Vec::with_capacity(n);
     for k in 0..n {
         let (a, b) = (bounds[k], bounds[k + 1]);
         let label = |e: Error| Error::format(path, format!("trajectory {k}: {e}"));
-        let mut t = Trajectory::new(obs.slice(ndarray::s![a + k..b + k + 1, ..]).to_owned(), shape.clone()).map_err(label)?;
+        let mut t =
+            Trajectory::new(obs.slice(ndarray::s![a + k..b + k + 1, ..]).to_owned(), shape.clone()).map_err(label)?;
         if let Some(acts) = &acts {
             t = t.with_actions(acts.slice(ndarray::s![a..b, ..]).to_owned()).map_err(label)?;
         }

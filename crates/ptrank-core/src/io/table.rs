@@ -10,10 +10,7 @@ use crate::{Error, Result, Trajectory};
 
 /// Reads a numeric CSV with a header row into `[rows, columns]`.
 pub fn read_numeric_csv(path: &Path) -> Result<Array2<f32>> {
-    let mut reader = csv::ReaderBuilder::new()
-        .trim(csv::Trim::All)
-        .from_path(path)
-        .map_err(|e| csv_error(path, e))?;
+    let mut reader = csv::ReaderBuilder::new().trim(csv::Trim::All).from_path(path).map_err(|e| csv_error(path, e))?;
     let ncols = reader.headers().map_err(|e| csv_error(path, e))?.len();
     let mut data = Vec::new();
     let mut rows = 0;
@@ -24,7 +21,10 @@ pub fn read_numeric_csv(path: &Path) -> Result<Array2<f32>> {
                 Error::format(path, format!("line {}, column {}: `{field}` is not a number", r + 2, c + 1))
             })?;
             if !v.is_finite() {
-                return Err(Error::format(path, format!("line {}, column {}: value is not finite ({field})", r + 2, c + 1)));
+                return Err(Error::format(
+                    path,
+                    format!("line {}, column {}: value is not finite ({field})", r + 2, c + 1),
+                ));
             }
             data.push(v);
         }

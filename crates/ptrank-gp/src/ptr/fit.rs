@@ -73,7 +73,7 @@ impl AdviConfig {
         if self.window == 0 {
             return bad("window must be at least 1");
         }
-        if !(self.tolerance >= 0.0) {
+        if self.tolerance.is_nan() || self.tolerance < 0.0 {
             return bad("tolerance must be non-negative");
         }
         Ok(())

@@ -274,8 +274,7 @@ impl<'a> PtrElbo<'a> {
                 p_diag[i] = (0..n).map(|k| w[(i, k)] * w[(i, k)]).sum();
             }
         }
-        let d_us: Vec<f64> =
-            (0..n).map(|i| 0.5 * (a[i] * a[i] + p_diag[i] - cinv[(i, i)]) * noise[i]).collect();
+        let d_us: Vec<f64> = (0..n).map(|i| 0.5 * (a[i] * a[i] + p_diag[i] - cinv[(i, i)]) * noise[i]).collect();
         Ok(PriorTerm { value, d_mu, d_s2, d_ul, d_us })
     }
 

@@ -33,11 +33,8 @@ pub struct PtrPredictor {
 impl PtrPredictor {
     /// Factorises the plug-in training covariance.
     pub fn new(posterior: PtrPosterior) -> Result<Self> {
-        let kernel = Kernel {
-            kind: posterior.priors.kernel,
-            log_lengthscale: posterior.log_lengthscale.0,
-            log_variance: 0.0,
-        };
+        let kernel =
+            Kernel { kind: posterior.priors.kernel, log_lengthscale: posterior.log_lengthscale.0, log_variance: 0.0 };
         let x = posterior.x.view();
         let d = distances(x, x);
         let n = x.nrows();

@@ -19,7 +19,10 @@ fn small_problem(n: usize, seed: u64) -> PtrProblem {
     PtrProblem::new(x.view(), &pairs).unwrap()
 }
 
-fn check_blocks(f: &dyn Fn(&[f64]) -> (f64, Vec<f64>), params: &[f64], blocks: &[(&str, Vec<usize>)]) {
+/// An objective returning its value and gradient.
+type Objective<'a> = dyn Fn(&[f64]) -> (f64, Vec<f64>) + 'a;
+
+fn check_blocks(f: &Objective<'_>, params: &[f64], blocks: &[(&str, Vec<usize>)]) {
     let (_, grad) = f(params);
     let h = 1e-5;
     for (name, idx) in blocks {
@@ -30,7 +33,11 @@ fn check_blocks(f: &dyn Fn(&[f64]) -> (f64, Vec<f64>), params: &[f64], blocks: &
             down[i] -= h;
             let fd = (f(&up).0 - f(&down).0) / (2.0 * h);
             let tol = 1e-5 * (1.0 + fd.abs());
-            assert!((grad[i] - fd).abs() < tol, "block {name}, index {i}: analytic {} vs finite difference {fd}", grad[i]);
+            assert!(
+                (grad[i] - fd).abs() < tol,
+                "block {name}, index {i}: analytic {} vs finite difference {fd}",
+                grad[i]
+            );
         }
     }
 }

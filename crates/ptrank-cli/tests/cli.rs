@@ -1,0 +1,299 @@
+//! The `ptrank` binary end to end: the happy path and one test per kind of bad input.
+
+#![allow(clippy::unwrap_used)]
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use ndarray::{Array1, Array2};
+use ndarray_npy::NpzWriter;
+
+fn ptrank(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_ptrank")).args(args).output().expect("run ptrank")
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+/// A folder of CSV demonstrations: `n` demos of `t` 2-D states moving towards (1, 1).
+fn csv_demos(dir: &Path, n: usize, t: usize) -> PathBuf {
+    let root = dir.join("demos");
+    std::fs::create_dir_all(&root).unwrap();
+    for d in 0..n {
+        let mut text = String::from("x,y\n");
+        for k in 0..t {
+            let a = k as f64 / (t - 1) as f64;
+            text.push_str(&format!("{},{}\n", -1.0 + 2.0 * a + 0.1 * d as f64, -1.0 + 2.0 * a * a));
+        }
+        std::fs::write(root.join(format!("demo{d}.csv")), text).unwrap();
+    }
+    root
+}
+
+/// Asserts a clean failure: non-zero exit, a one-line error naming `needle`, no output at `out`.
+fn assert_refused(out: &Output, needle: &str, output_path: &Path) {
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "expected failure, stderr: {stderr}");
+    let lines: Vec<&str> = stderr.lines().filter(|l| !l.trim().is_empty()).collect();
+    assert_eq!(lines.len(), 1, "expected one error line, got: {stderr}");
+    assert!(lines[0].starts_with("error: "), "{stderr}");
+    assert!(lines[0].contains(needle), "error should mention `{needle}`: {stderr}");
+    assert!(!output_path.exists(), "no output may be left at {}", output_path.display());
+}
+
+fn fit_small(demos: &Path, model: &Path) {
+    let out = ptrank(&["fit", "--demos", s(demos), "--iterations", "200", "--pairs", "100", "--out", s(model)]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+}
+
+#[test]
+fn fit_predict_evaluate_round_trip() {
+    let dir = tempfile::tempdir().unwrap();
+    let demos = csv_demos(dir.path(), 3, 12);
+    let model = dir.path().join("model");
+    fit_small(&demos, &model);
+    for f in ["model.json", "weights.safetensors", "config.toml"] {
+        assert!(model.join(f).is_file(), "{f} missing");
+    }
+    let csv = dir.path().join("rewards.csv");
+    let out = ptrank(&["predict", "--model", s(&model), "--obs", s(&demos), "--out", s(&csv)]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = std::fs::read_to_string(&csv).unwrap();
+    assert_eq!(text.lines().next(), Some("demo,t,reward_mean,reward_std"));
+    assert_eq!(text.lines().count(), 1 + 36);
+    // stdout without --out gives the same table.
+    let out = ptrank(&["predict", "--model", s(&model), "--obs", s(&demos)]);
+    assert_eq!(String::from_utf8_lossy(&out.stdout), text);
+    // Truth = time index: later frames are better in these monotone demonstrations.
+    let truth = dir.path().join("truth.csv");
+    let mut t = String::from("demo,t,value\n");
+    for d in 0..3 {
+        for k in 0..12 {
+            t.push_str(&format!("{d},{k},{k}\n"));
+        }
+    }
+    std::fs::write(&truth, t).unwrap();
+    let out = ptrank(&["evaluate", "--model", s(&model), "--obs", s(&demos), "--truth", s(&truth), "--json"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v[0]["scope"], "pooled");
+    assert_eq!(v[0]["frames"], 36);
+    assert!(v[1]["spearman_rho"].as_f64().unwrap() > 0.9, "{v}");
+    // The resolved config re-reads as a config.
+    let out = ptrank(&[
+        "fit",
+        "--demos",
+        s(&demos),
+        "--config",
+        s(&model.join("config.toml")),
+        "--iterations",
+        "50",
+        "--out",
+        s(&dir.path().join("model2")),
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+}
+
+#[test]
+fn same_seed_gives_bit_equal_model_files() {
+    let dir = tempfile::tempdir().unwrap();
+    let demos = csv_demos(dir.path(), 2, 10);
+    let (a, b) = (dir.path().join("a"), dir.path().join("b"));
+    fit_small(&demos, &a);
+    fit_small(&demos, &b);
+    assert_eq!(
+        std::fs::read(a.join("weights.safetensors")).unwrap(),
+        std::fs::read(b.join("weights.safetensors")).unwrap()
+    );
+}
+
+#[test]
+fn given_comparisons_are_used_and_checked() {
+    let dir = tempfile::tempdir().unwrap();
+    let demos = csv_demos(dir.path(), 2, 6);
+    let good = dir.path().join("good.csv");
+    std::fs::write(&good, "demo,t1,t2,g\n0,0,5,1\n1,1,4,1\n0,2,3,1\n").unwrap();
+    let model = dir.path().join("model");
+    let out =
+        ptrank(&["fit", "--demos", s(&demos), "--comparisons", s(&good), "--iterations", "100", "--out", s(&model)]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("3 comparisons"));
+    let bad = dir.path().join("bad.csv");
+    std::fs::write(&bad, "demo,t1,t2,g\n0,0,6,1\n").unwrap();
+    let out_dir = dir.path().join("m2");
+    let out = ptrank(&["fit", "--demos", s(&demos), "--comparisons", s(&bad), "--out", s(&out_dir)]);
+    assert_refused(&out, "bad.csv", &out_dir);
+}
+
+#[test]
+fn missing_path_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let out_dir = dir.path().join("model");
+    let out = ptrank(&["fit", "--demos", "/no/such/demos", "--out", s(&out_dir)]);
+    assert_refused(&out, "/no/such/demos", &out_dir);
+}
+
+#[test]
+fn empty_folder_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let empty = dir.path().join("empty");
+    std::fs::create_dir(&empty).unwrap();
+    let out_dir = dir.path().join("model");
+    let out = ptrank(&["fit", "--demos", s(&empty), "--out", s(&out_dir)]);
+    assert_refused(&out, "no demonstrations found", &out_dir);
+}
+
+fn png(path: &Path, w: u32, h: u32, v: u8) {
+    image::GrayImage::from_pixel(w, h, image::Luma([v])).save(path).unwrap();
+}
+
+#[test]
+fn one_frame_demonstration_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path().join("frames");
+    std::fs::create_dir_all(root.join("a")).unwrap();
+    std::fs::create_dir_all(root.join("b")).unwrap();
+    for k in 0..3 {
+        png(&root.join("a").join(format!("f{k}.png")), 4, 4, 10 * k);
+    }
+    png(&root.join("b").join("f0.png"), 4, 4, 0);
+    let out_dir = dir.path().join("model");
+    let out = ptrank(&["fit", "--demos", s(&root), "--out", s(&out_dir)]);
+    assert_refused(&out, "at least 2", &out_dir);
+    assert!(String::from_utf8_lossy(&out.stderr).contains("frames/b"));
+}
+
+#[test]
+fn non_finite_values_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = csv_demos(dir.path(), 2, 5);
+    std::fs::write(root.join("demo1.csv"), "x,y\n0,0\n1,NaN\n2,2\n").unwrap();
+    let out_dir = dir.path().join("model");
+    let out = ptrank(&["fit", "--demos", s(&root), "--out", s(&out_dir)]);
+    assert_refused(&out, "demo1.csv", &out_dir);
+    assert!(String::from_utf8_lossy(&out.stderr).contains("not finite"));
+    std::fs::write(root.join("demo1.csv"), "x,y\n0,0\n1,inf\n").unwrap();
+    let out = ptrank(&["fit", "--demos", s(&root), "--out", s(&out_dir)]);
+    assert_refused(&out, "not finite", &out_dir);
+}
+
+#[test]
+fn frames_of_different_sizes_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path().join("frames");
+    std::fs::create_dir_all(root.join("a")).unwrap();
+    png(&root.join("a").join("f1.png"), 4, 4, 0);
+    png(&root.join("a").join("f2.png"), 5, 4, 0);
+    let out_dir = dir.path().join("model");
+    let out = ptrank(&["fit", "--demos", s(&root), "--out", s(&out_dir)]);
+    assert_refused(&out, "f2.png", &out_dir);
+}
+
+#[test]
+fn ragged_csv_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = csv_demos(dir.path(), 1, 4);
+    std::fs::write(root.join("demo0.csv"), "x,y\n0,0\n1\n2,2\n").unwrap();
+    let out_dir = dir.path().join("model");
+    let out = ptrank(&["fit", "--demos", s(&root), "--out", s(&out_dir)]);
+    assert_refused(&out, "ragged", &out_dir);
+}
+
+fn npz(path: &Path, obs: &Array2<f32>, lengths: Option<&Array1<i64>>) {
+    let mut w = NpzWriter::new(std::fs::File::create(path).unwrap());
+    w.add_array("obs", obs).unwrap();
+    if let Some(l) = lengths {
+        w.add_array("lengths", l).unwrap();
+    }
+    w.finish().unwrap();
+}
+
+#[test]
+fn npz_without_lengths_or_with_wrong_lengths_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let obs = Array2::from_shape_fn((6, 2), |(i, k)| (i + k) as f32);
+    let out_dir = dir.path().join("model");
+    let p = dir.path().join("nolengths.npz");
+    npz(&p, &obs, None);
+    let out = ptrank(&["fit", "--demos", s(&p), "--out", s(&out_dir)]);
+    assert_refused(&out, "nolengths.npz", &out_dir);
+    assert!(String::from_utf8_lossy(&out.stderr).contains("lengths"));
+    let p = dir.path().join("badsum.npz");
+    npz(&p, &obs, Some(&Array1::from(vec![3i64, 4])));
+    let out = ptrank(&["fit", "--demos", s(&p), "--out", s(&out_dir)]);
+    assert_refused(&out, "sum to 7", &out_dir);
+    // The right lengths load.
+    let p = dir.path().join("good.npz");
+    npz(&p, &obs, Some(&Array1::from(vec![3i64, 3])));
+    let out = ptrank(&["fit", "--demos", s(&p), "--iterations", "50", "--out", s(&out_dir)]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+}
+
+#[test]
+fn truncated_or_edited_model_files_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let demos = csv_demos(dir.path(), 2, 6);
+    let model = dir.path().join("model");
+    fit_small(&demos, &model);
+    let weights = model.join("weights.safetensors");
+    let original = std::fs::read(&weights).unwrap();
+    let csv = dir.path().join("r.csv");
+    // Truncated weights.
+    std::fs::write(&weights, &original[..original.len() / 2]).unwrap();
+    let out = ptrank(&["predict", "--model", s(&model), "--obs", s(&demos), "--out", s(&csv)]);
+    assert_refused(&out, "weights.safetensors", &csv);
+    // One byte edited.
+    let mut edited = original.clone();
+    let last = edited.len() - 3;
+    edited[last] ^= 0x40;
+    std::fs::write(&weights, &edited).unwrap();
+    let out = ptrank(&["predict", "--model", s(&model), "--obs", s(&demos), "--out", s(&csv)]);
+    assert_refused(&out, "checksum", &csv);
+    // Unknown format version.
+    std::fs::write(&weights, &original).unwrap();
+    let manifest = model.join("model.json");
+    let text = std::fs::read_to_string(&manifest).unwrap();
+    std::fs::write(&manifest, text.replace("\"format_version\": 1", "\"format_version\": 99")).unwrap();
+    let out = ptrank(&["predict", "--model", s(&model), "--obs", s(&demos), "--out", s(&csv)]);
+    assert_refused(&out, "version 99", &csv);
+    // Broken JSON.
+    std::fs::write(&manifest, &text[..text.len() / 2]).unwrap();
+    let out = ptrank(&["predict", "--model", s(&model), "--obs", s(&demos), "--out", s(&csv)]);
+    assert_refused(&out, "model.json", &csv);
+}
+
+#[test]
+fn zero_pairs_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let demos = csv_demos(dir.path(), 2, 6);
+    let out_dir = dir.path().join("model");
+    let out = ptrank(&["fit", "--demos", s(&demos), "--pairs", "0", "--out", s(&out_dir)]);
+    assert_refused(&out, "--pairs", &out_dir);
+}
+
+#[test]
+fn observations_of_another_shape_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let demos = csv_demos(dir.path(), 2, 6);
+    let model = dir.path().join("model");
+    fit_small(&demos, &model);
+    let other = dir.path().join("other.csv");
+    std::fs::write(&other, "a,b,c\n0,0,0\n1,1,1\n").unwrap();
+    let csv = dir.path().join("r.csv");
+    let out = ptrank(&["predict", "--model", s(&model), "--obs", s(&other), "--out", s(&csv)]);
+    assert_refused(&out, "other.csv", &csv);
+}
+
+#[test]
+fn demo_runs_and_writes_its_figure() {
+    let dir = tempfile::tempdir().unwrap();
+    let out_dir = dir.path().join("demo");
+    let out = ptrank(&["demo", "--size", "6", "--demos", "3", "--out", s(&out_dir)]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("GP-PTR"), "{stdout}");
+    let img = image::open(out_dir.join("demo.png")).unwrap();
+    assert!(img.width() > 400);
+    assert!(out_dir.join("model").join("model.json").is_file());
+}

@@ -1,0 +1,132 @@
+//! Readers and writers for every input format.
+
+#![allow(clippy::unwrap_used)]
+
+use std::path::Path;
+
+use ndarray::{Array1, Array2, array};
+use ndarray_npy::NpzWriter;
+use ptrank_core::io::npz::write_npz;
+use ptrank_core::io::{ReadOptions, RewardRow, read_demonstrations, read_truth_csv, write_reward_csv};
+use ptrank_core::{Demonstrations, Trajectory};
+
+fn gray(path: &Path, w: u32, h: u32, v: u8) {
+    image::GrayImage::from_pixel(w, h, image::Luma([v])).save(path).unwrap();
+}
+
+#[test]
+fn png_folders_in_natural_order_scaled_to_unit_range() {
+    let dir = tempfile::tempdir().unwrap();
+    for (demo, n) in [("demo10", 2), ("demo2", 3)] {
+        let d = dir.path().join(demo);
+        std::fs::create_dir(&d).unwrap();
+        for k in 0..n {
+            // Values 0, 51, 102 → 0, 0.2, 0.4.
+            gray(&d.join(format!("frame{}.png", [1, 2, 10][k])), 3, 2, 51 * k as u8);
+        }
+        std::fs::write(d.join("notes.txt"), "ignored").unwrap();
+    }
+    let demos = read_demonstrations(dir.path(), &ReadOptions::default()).unwrap();
+    // demo2 before demo10; frame2 before frame10.
+    assert_eq!(demos.len(), 2);
+    assert_eq!(demos.trajectories()[0].len(), 3);
+    assert_eq!(demos.obs_shape(), &[2, 3]);
+    let t = &demos.trajectories()[0];
+    assert!((t.frame(1)[0] - 0.2).abs() < 1e-6);
+    assert!((t.frame(2)[0] - 0.4).abs() < 1e-6);
+}
+
+#[test]
+fn rgb_frames_become_gray_unless_colour_is_kept_and_poses_are_read() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path().join("a");
+    std::fs::create_dir(&d).unwrap();
+    for k in 0..2u8 {
+        image::RgbImage::from_pixel(2, 2, image::Rgb([255, 0, 100 * k])).save(d.join(format!("{k}.jpg"))).unwrap();
+    }
+    std::fs::write(d.join("poses.csv"), "x,y,z\n0.1,0.2,0.3\n0.4,0.5,0.6\n").unwrap();
+    let g = read_demonstrations(dir.path(), &ReadOptions::default()).unwrap();
+    assert_eq!(g.obs_shape(), &[2, 2]);
+    // Rec. 709 luma of pure red is 0.2126 (JPEG adds a little error).
+    assert!((g.trajectories()[0].frame(0)[0] - 0.2126).abs() < 0.03);
+    let poses = g.trajectories()[0].poses().unwrap();
+    assert_eq!(poses.shape(), &[2, 3]);
+    assert!((poses[[1, 2]] - 0.6).abs() < 1e-6);
+    let c = read_demonstrations(dir.path(), &ReadOptions { keep_color: true }).unwrap();
+    assert_eq!(c.obs_shape(), &[2, 2, 3]);
+}
+
+#[test]
+fn ptrank_npz_round_trips_with_optional_arrays() {
+    let dir = tempfile::tempdir().unwrap();
+    let t1 = Trajectory::from_states(array![[0.0f32, 1.0], [2.0, 3.0], [4.0, 5.0]])
+        .unwrap()
+        .with_rewards(array![0.1, 0.2, 0.3])
+        .unwrap()
+        .with_poses(array![[1.0], [2.0], [3.0]])
+        .unwrap();
+    let t2 = Trajectory::from_states(array![[6.0f32, 7.0], [8.0, 9.0]])
+        .unwrap()
+        .with_rewards(array![0.4, 0.5])
+        .unwrap()
+        .with_poses(array![[4.0], [5.0]])
+        .unwrap();
+    let demos = Demonstrations::new(vec![t1, t2]).unwrap();
+    let p = dir.path().join("d.npz");
+    write_npz(&p, &demos).unwrap();
+    let back = read_demonstrations(&p, &ReadOptions::default()).unwrap();
+    assert_eq!(back.len(), 2);
+    assert_eq!(back.trajectories()[1].obs(), demos.trajectories()[1].obs());
+    assert_eq!(back.trajectories()[0].poses().unwrap()[[2, 0]], 3.0);
+    assert!((back.trajectories()[1].rewards().unwrap()[1] - 0.5).abs() < 1e-6);
+}
+
+#[test]
+fn imitation_legacy_npz_is_split_at_indices() {
+    // Two trajectories with 2 and 3 transitions: obs holds 3 + 4 rows, acts 5, indices [2].
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("imitation.npz");
+    let obs = Array2::from_shape_fn((7, 1), |(i, _)| i as f64);
+    let acts = Array2::from_shape_fn((5, 1), |(i, _)| 10.0 + i as f64);
+    let rews = Array1::from(vec![1.0f64, 2.0, 3.0, 4.0, 5.0]);
+    let mut w = NpzWriter::new(std::fs::File::create(&p).unwrap());
+    w.add_array("obs", &obs).unwrap();
+    w.add_array("acts", &acts).unwrap();
+    w.add_array("rews", &rews).unwrap();
+    w.add_array("indices", &Array1::from(vec![2i64])).unwrap();
+    w.finish().unwrap();
+    let d = read_demonstrations(&p, &ReadOptions::default()).unwrap();
+    assert_eq!(d.len(), 2);
+    assert_eq!(d.trajectories()[0].len(), 3);
+    assert_eq!(d.trajectories()[1].len(), 4);
+    assert_eq!(d.trajectories()[1].frame(0)[0], 3.0);
+    assert_eq!(d.trajectories()[1].actions().unwrap()[[0, 0]], 12.0);
+    assert_eq!(d.trajectories()[1].rewards().unwrap().len(), 3);
+}
+
+#[test]
+fn npz_with_an_unsupported_dtype_is_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("ints.npz");
+    let mut w = NpzWriter::new(std::fs::File::create(&p).unwrap());
+    w.add_array("obs", &Array2::<i16>::zeros((4, 2))).unwrap();
+    w.add_array("lengths", &Array1::from(vec![4i64])).unwrap();
+    w.finish().unwrap();
+    let e = read_demonstrations(&p, &ReadOptions::default()).unwrap_err().to_string();
+    assert!(e.contains("ints.npz") && e.contains("`obs`") && e.contains("dtype"), "{e}");
+}
+
+#[test]
+fn reward_and_truth_csvs() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("r.csv");
+    write_reward_csv(&p, &[RewardRow { demo: 0, t: 1, reward_mean: 0.5, reward_std: 0.1 }]).unwrap();
+    assert_eq!(std::fs::read_to_string(&p).unwrap(), "demo,t,reward_mean,reward_std\n0,1,0.5,0.1\n");
+    let t = dir.path().join("t.csv");
+    std::fs::write(&t, "demo,t,value,extra\n0,0,1.5,x\n1,2,-3,y\n").unwrap();
+    let rows = read_truth_csv(&t).unwrap();
+    assert_eq!(rows.len(), 2);
+    assert_eq!(rows[1].value, -3.0);
+    std::fs::write(&t, "demo,t\n0,0\n").unwrap();
+    assert!(read_truth_csv(&t).unwrap_err().to_string().contains("`value`"));
+}
