@@ -11,7 +11,8 @@ Model (PyMC 5 API, unit-amplitude Matern-3/2 kernel):
     g     ~ Bernoulli(p=sigmoid(r[j] - r[i]))      # g = 1 <=> state j preferred
 
 Fit: pm.fit(n=iters, method="advi", random_seed=seed) with PyMC defaults
-(obj_optimizer = adagrad_window(learning_rate=1e-3, n_win=10), 1 MC sample).
+(obj_optimizer = adagrad_window(learning_rate=1e-3, n_win=10), 1 MC sample);
+--learning-rate changes only the adagrad-window step.
 
 Run with OpenBLAS, single threaded:
     PYTENSOR_FLAGS=blas__ldflags=-lopenblas OPENBLAS_NUM_THREADS=1 \
@@ -82,6 +83,9 @@ def main():
                     help="draws from q for the Monte-Carlo check of the means (0 = skip)")
     ap.add_argument("--time-iters", type=int, default=None,
                     help="run only K iterations (timing / extrapolation mode)")
+    ap.add_argument("--learning-rate", type=float, default=1e-3,
+                    help="adagrad-window learning rate (PyMC's default 1e-3); a larger one with "
+                         "more --iters gives a converged reference posterior")
     ap.add_argument("--progressbar", action="store_true")
     args = ap.parse_args()
 
@@ -127,6 +131,7 @@ def main():
     with model:
         t0 = time.perf_counter()
         approx = pm.fit(n=n_iter, method="advi", random_seed=args.seed,
+                        obj_optimizer=pm.adagrad_window(learning_rate=args.learning_rate),
                         callbacks=[timer], progressbar=args.progressbar)
         t_end = time.perf_counter()
     compile_s = stamps["first"] - t0
@@ -178,6 +183,7 @@ def main():
         "iterations": int(n_iter),
         "time_iters_mode": args.time_iters is not None,
         "seed": args.seed,
+        "learning_rate": args.learning_rate,
         "build_s": build_s,
         "compile_s": compile_s,
         "compile_s_note": "pm.fit entry -> end of 1st step (ADVI init + pytensor compile + 1 iteration)",

@@ -47,6 +47,9 @@ pub struct GpPtrBenchArgs {
     /// Use PyMC's optimiser settings (adagrad-window, lr 1e-3, 10 000 iterations, no early stop).
     #[arg(long)]
     pub pymc_settings: bool,
+    /// Learner config (TOML, as for `ptrank fit`); `--pymc-settings` overrides its optimiser.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
     /// Only write the inputs; do not fit.
     #[arg(long)]
     pub inputs_only: bool,
@@ -107,12 +110,18 @@ pub fn synthetic_exploratory(total: usize, demos: usize, rng: &mut dyn Rng) -> R
             rows.push(p);
             for v in &mut p {
                 let s: f64 = StandardNormal.sample(&mut *rng);
-                *v = (*v + 0.3 * s).clamp(-2.5, 2.5);
+                // Reflect at the walls (clamping would stack states on the edge).
+                let mut x: f64 = *v + 0.3 * s;
+                while x.abs() > 2.5 {
+                    x = x.signum() * 5.0 - x;
+                }
+                *v = x;
             }
         }
         let from = p;
         for k in 1..=approach {
-            let a = k as f64 / approach as f64;
+            // Stop short of the goal: every demonstration reaching it exactly would share a state.
+            let a = k as f64 / (approach + 1) as f64;
             rows.push([from[0] + a * (1.0 - from[0]), from[1] + a * (1.0 - from[1])]);
         }
         for _ in 0..settle {
@@ -162,7 +171,10 @@ fn run_gp_ptr(args: &GpPtrBenchArgs) -> Result<()> {
         println!("inputs written to {}", args.out.display());
         return Ok(());
     }
-    let mut config = GpPtrConfig::default();
+    let mut config = match &args.config {
+        Some(p) => crate::fit::read_config(p)?,
+        None => GpPtrConfig::default(),
+    };
     let settings = if args.pymc_settings {
         config.advi.optimizer = OptimizerKind::AdagradWindow;
         config.advi.learning_rate = 1e-3;
@@ -187,6 +199,11 @@ fn run_gp_ptr(args: &GpPtrBenchArgs) -> Result<()> {
         out.push_str(&format!("{v}\n"));
     }
     write_text(&args.out.join("rewards.csv"), &out)?;
+    let mut trace = String::from("iteration,elbo\n");
+    for (i, v) in model.posterior().elbo_trace.iter().enumerate() {
+        trace.push_str(&format!("{},{v}\n", i + 1));
+    }
+    write_text(&args.out.join("elbo.csv"), &trace)?;
     let timing = GpPtrTiming {
         n_states: r.unique_states,
         n_pairs: r.comparisons,

@@ -58,8 +58,10 @@ impl GaussHermite {
         for (&x, &w) in self.nodes.iter().zip(&self.weights) {
             let d = mean + sd * x;
             let w = w * norm;
-            value += w * log_sigmoid(d);
-            let s = sigmoid(-d);
+            // log σ(d) and σ(−d) from one exponential.
+            let e = (-d.abs()).exp();
+            value += w * (d.min(0.0) - e.ln_1p());
+            let s = if d >= 0.0 { e / (1.0 + e) } else { 1.0 / (1.0 + e) };
             d_mean += w * s;
             if sd > 0.0 {
                 d_var += w * s * x / sd;

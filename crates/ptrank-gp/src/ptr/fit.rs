@@ -32,10 +32,15 @@ pub struct AdviConfig {
     pub mc_samples: usize,
     /// Gauss–Hermite nodes for the likelihood expectation (mean-field).
     pub quadrature_nodes: usize,
+    /// Hutchinson probes for the one `N³` trace in the mean-field length-scale gradient
+    /// (see [`super::model`]); the trace is computed exactly when that is cheaper (`N ≤ 2P`) or
+    /// when this is 0.
+    pub trace_probes: usize,
     /// Iterations per convergence window.
     pub window: usize,
-    /// Stop when the mean ELBO of a window changes by less than `tolerance × (|ELBO| + 1)`
-    /// from the previous window; 0 disables early stopping.
+    /// Stop after two windows in a row whose mean ELBO rose over the previous window's by less
+    /// than `tolerance × (|ELBO| + 1)` or than two standard errors of that rise (the ELBO is a
+    /// Monte Carlo estimate); 0 disables early stopping.
     pub tolerance: f64,
 }
 
@@ -48,6 +53,7 @@ impl Default for AdviConfig {
             max_iterations: 10_000,
             mc_samples: 1,
             quadrature_nodes: 20,
+            trace_probes: 8,
             window: 100,
             tolerance: 1e-4,
         }
@@ -140,16 +146,18 @@ pub fn fit_ptr(
     let elbo = PtrElbo::new(problem, *priors, config.quadrature_nodes);
     let n = problem.n();
     let mut params = initial_params(config.family, n, priors);
+    let probes = if n <= 2 * config.trace_probes { 0 } else { config.trace_probes };
     let mut opt = Optimizer::new(config.optimizer, config.learning_rate, params.len());
     let mut trace = Vec::with_capacity(config.max_iterations.min(100_000));
     let mut window_sum = vec![0.0; params.len()];
     let mut window_count = 0usize;
     let mut last_avg = params.clone();
-    let mut prev_window_elbo: Option<f64> = None;
+    let mut prev_window: Option<WindowStats> = None;
+    let mut flat_windows = 0usize;
     let mut converged = false;
     let report_every = (config.max_iterations / 200).max(1);
     for it in 0..config.max_iterations {
-        let eps = elbo.draw_eps(config.family, config.mc_samples, rng);
+        let eps = elbo.draw_eps(config.family, config.mc_samples, probes, rng);
         let (value, grad) = match config.family {
             Family::MeanField => elbo.mean_field(&params, &eps)?,
             Family::FullRank => elbo.full_rank(&params, &eps)?,
@@ -169,15 +177,17 @@ pub fn fit_ptr(
             last_avg = window_sum.iter().map(|s| s / window_count as f64).collect();
             window_sum.iter_mut().for_each(|s| *s = 0.0);
             window_count = 0;
-            let start = trace.len() - config.window;
-            let mean = trace[start..].iter().sum::<f64>() / config.window as f64;
-            if let Some(prev) = prev_window_elbo
+            let stats = WindowStats::of(&trace[trace.len() - config.window..]);
+            if let Some(prev) = prev_window
                 && config.tolerance > 0.0
-                && (mean - prev).abs() < config.tolerance * (mean.abs() + 1.0)
+                && stats.flat_after(&prev, config.tolerance)
             {
-                converged = true;
+                flat_windows += 1;
+            } else {
+                flat_windows = 0;
             }
-            prev_window_elbo = Some(mean);
+            converged = flat_windows >= 2;
+            prev_window = Some(stats);
         }
         let stop = if it % report_every == 0 || converged {
             let values = [("elbo", value)];
@@ -199,6 +209,34 @@ pub fn fit_ptr(
         trace.last().copied().unwrap_or(f64::NAN)
     ));
     Ok(posterior_from(problem, priors, config.family, &final_params, trace, converged))
+}
+
+/// Mean and variance of the ELBO estimates of one convergence window.
+struct WindowStats {
+    mean: f64,
+    var: f64,
+    len: usize,
+}
+
+impl WindowStats {
+    fn of(values: &[f64]) -> Self {
+        let len = values.len();
+        let mean = values.iter().sum::<f64>() / len as f64;
+        let var = values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (len.max(2) - 1) as f64;
+        Self { mean, var, len }
+    }
+
+    /// Whether this window's mean ELBO rose over `prev`'s by less than the larger of
+    /// `tolerance × (|ELBO| + 1)` and two standard errors of the difference.
+    ///
+    /// A purely relative test never fires on a stochastic ELBO: with one draw per iteration
+    /// the window means jitter by more than 1e-4 of the ELBO long after the optimum is reached
+    /// (measured in `docs/PERFORMANCE.md`). Comparing the rise with its own noise stops once
+    /// further progress is no longer measurable at this window length.
+    fn flat_after(&self, prev: &Self, tolerance: f64) -> bool {
+        let se = (self.var / self.len as f64 + prev.var / prev.len as f64).sqrt();
+        self.mean - prev.mean < (tolerance * (self.mean.abs() + 1.0)).max(2.0 * se)
+    }
 }
 
 fn initial_params(family: Family, n: usize, priors: &PtrPriors) -> Vec<f64> {

@@ -22,10 +22,15 @@
 //! same ELBO PyMC maximises, with far less variance, so larger steps converge in fewer
 //! iterations. The full-rank family uses the plain reparameterised estimator over all `2N + 1`
 //! variables.
+//!
+//! # Cost per iteration
+//! One Cholesky of `C` (`N³/3`) and its inverse (`2N³/3`); everything else is `O(N²)`. The one
+//! term that would need a dense product, `tr(C⁻¹SC⁻¹K')` in the gradient of `log l`, is
+//! estimated with Hutchinson probes above `N = 2P` ([`AdviConfig::trace_probes`](super::AdviConfig)).
 
 use faer::Mat;
 use ndarray::{Array1, Array2, ArrayView2};
-use rand::Rng;
+use rand::{Rng, RngExt};
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
@@ -215,8 +220,15 @@ impl<'a> PtrElbo<'a> {
     }
 
     /// `E_{q(r)}[log N(r; 0, K_l + diag(e^{u_s}))]` with `q(r) = N(μ, diag(s2))` (`s2 = None`
-    /// gives `log N(μ; 0, C)`), and gradients.
-    pub(crate) fn prior_term(&self, ul: f64, us: &[f64], mu: &[f64], s2: Option<&[f64]>) -> Result<PriorTerm> {
+    /// gives `log N(μ; 0, C)`), and gradients. `s2` comes with the trace probes of
+    /// [`trace_cinv_s_cinv_dk`] (empty: exact).
+    pub(crate) fn prior_term(
+        &self,
+        ul: f64,
+        us: &[f64],
+        mu: &[f64],
+        s2: Option<(&[f64], &[f64])>,
+    ) -> Result<PriorTerm> {
         let n = self.problem.n();
         let kernel = Kernel { kind: self.priors.kernel, log_lengthscale: ul, log_variance: 0.0 };
         let dist = &self.problem.dist;
@@ -255,24 +267,14 @@ impl<'a> PtrElbo<'a> {
             d_ul += col;
         }
         let mut p_diag = vec![0.0; n];
-        if let Some(s2) = s2 {
+        if let Some((s2, probes)) = s2 {
             value -= 0.5 * (0..n).map(|i| s2[i] * cinv[(i, i)]).sum::<f64>();
             for i in 0..n {
                 d_s2[i] = -0.5 * cinv[(i, i)];
+                // diag(C⁻¹ S C⁻¹).
+                p_diag[i] = (0..n).map(|k| cinv[(i, k)] * cinv[(i, k)] * s2[k]).sum();
             }
-            // tr(C⁻¹ S C⁻¹ K') = Σ_ij (W Wᵀ)_ij K'_ij with W = C⁻¹ S^{1/2}.
-            let w = Mat::from_fn(n, n, |i, k| cinv[(i, k)] * s2[k].sqrt());
-            let kw = &dk * &w;
-            let mut tr = 0.0;
-            for k in 0..n {
-                for i in 0..n {
-                    tr += w[(i, k)] * kw[(i, k)];
-                }
-            }
-            d_ul += 0.5 * tr;
-            for i in 0..n {
-                p_diag[i] = (0..n).map(|k| w[(i, k)] * w[(i, k)]).sum();
-            }
+            d_ul += 0.5 * trace_cinv_s_cinv_dk(&cinv, &dk, s2, probes);
         }
         let d_us: Vec<f64> = (0..n).map(|i| 0.5 * (a[i] * a[i] + p_diag[i] - cinv[(i, i)]) * noise[i]).collect();
         Ok(PriorTerm { value, d_mu, d_s2, d_ul, d_us })
@@ -325,8 +327,9 @@ impl<'a> PtrElbo<'a> {
         (value, grad)
     }
 
-    /// Mean-field ELBO estimate and gradient for standard-normal draws `eps` (each of length
-    /// `N + 1`: `[ε_l, ε_s...]`), averaging over draws.
+    /// Mean-field ELBO estimate and gradient for the draws `eps` of [`PtrElbo::draw_eps`] (each
+    /// `[ε_l, ε_s (N), probes (P·N)]`), averaging over draws. With no probes the gradient is the
+    /// exact gradient of the returned value.
     pub fn mean_field(&self, params: &[f64], eps: &[Vec<f64>]) -> Result<(f64, Vec<f64>)> {
         let n = self.problem.n();
         let lay = MeanFieldLayout { n };
@@ -347,7 +350,7 @@ impl<'a> PtrElbo<'a> {
         for e in eps {
             let ul = m_l + w_l.exp() * e[0];
             let us: Vec<f64> = (0..n).map(|i| m_s[i] + w_s[i].exp() * e[1 + i]).collect();
-            let pt = self.prior_term(ul, &us, mu, Some(&s2))?;
+            let pt = self.prior_term(ul, &us, mu, Some((&s2, &e[n + 1..])))?;
             let (hv, hl, hs) = self.hyperprior(ul, &us);
             value += inv * (pt.value + hv);
             for i in 0..n {
@@ -417,15 +420,52 @@ impl<'a> PtrElbo<'a> {
         Ok((value, grad))
     }
 
-    /// Draws the standard-normal noise one step needs.
-    pub fn draw_eps(&self, family: Family, samples: usize, rng: &mut dyn Rng) -> Vec<Vec<f64>> {
+    /// Draws the noise one step needs: per sample, standard normals for the sampled block
+    /// (mean-field: `N + 1` hyperparameters; full-rank: all `2N + 1` coordinates) and, for the
+    /// mean-field family, `probes × N` Rademacher signs for [`trace_cinv_s_cinv_dk`].
+    pub fn draw_eps(&self, family: Family, samples: usize, probes: usize, rng: &mut dyn Rng) -> Vec<Vec<f64>> {
         let n = self.problem.n();
-        let len = match family {
-            Family::MeanField => n + 1,
-            Family::FullRank => 2 * n + 1,
+        let (normals, signs) = match family {
+            Family::MeanField => (n + 1, probes * n),
+            Family::FullRank => (2 * n + 1, 0),
         };
-        (0..samples).map(|_| (0..len).map(|_| StandardNormal.sample(&mut *rng)).collect()).collect()
+        (0..samples)
+            .map(|_| {
+                let mut e: Vec<f64> = (0..normals).map(|_| StandardNormal.sample(&mut *rng)).collect();
+                e.extend((0..signs).map(|_| if rng.random_bool(0.5) { 1.0 } else { -1.0 }));
+                e
+            })
+            .collect()
     }
+}
+
+/// `tr(C⁻¹ S C⁻¹ K')`, the length-scale derivative of the mean-field term `tr(C⁻¹S)`.
+///
+/// Exactly it costs a dense `N × N × N` product, twice the Cholesky and the inverse together, so
+/// with `probes` (Rademacher sign vectors `z`, `P × N` of them, concatenated) it is estimated by
+/// Hutchinson's trace estimator `(1/P) Σ yᵀ K' y` with `y = C⁻¹ S^{1/2} z`, at `4 N² P` flops. The
+/// estimate is unbiased, and it only enters the gradient of `log l`, which the hyperparameter draws
+/// already make stochastic. With no probes the trace is exact.
+pub(crate) fn trace_cinv_s_cinv_dk(cinv: &Mat<f64>, dk: &Mat<f64>, s2: &[f64], probes: &[f64]) -> f64 {
+    let n = s2.len();
+    let sd: Vec<f64> = s2.iter().map(|v| v.sqrt()).collect();
+    if probes.is_empty() {
+        // Σ_ij (W Wᵀ)_ij K'_ij with W = C⁻¹ S^{1/2}.
+        let w = Mat::from_fn(n, n, |i, k| cinv[(i, k)] * sd[k]);
+        let kw = dk * &w;
+        return (0..n).flat_map(|k| (0..n).map(move |i| (i, k))).map(|(i, k)| w[(i, k)] * kw[(i, k)]).sum();
+    }
+    let p = probes.len() / n;
+    let z = Mat::from_fn(n, p, |i, k| probes[k * n + i] * sd[i]);
+    let y = cinv * &z;
+    let ky = dk * &y;
+    let mut tr = 0.0;
+    for k in 0..p {
+        for i in 0..n {
+            tr += y[(i, k)] * ky[(i, k)];
+        }
+    }
+    tr / p as f64
 }
 
 /// Convenience: the vector `x` as an ndarray.

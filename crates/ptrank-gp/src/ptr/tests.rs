@@ -50,7 +50,7 @@ fn mean_field_gradient_matches_finite_differences_in_every_block() {
     let lay = MeanFieldLayout { n };
     let mut rng = rng_from_seed(2);
     let params: Vec<f64> = (0..lay.len()).map(|_| rng.random_range(-0.6..0.6)).collect();
-    let eps = elbo.draw_eps(Family::MeanField, 2, &mut rng);
+    let eps = elbo.draw_eps(Family::MeanField, 2, 0, &mut rng);
     let f = |p: &[f64]| elbo.mean_field(p, &eps).unwrap();
     let blocks = vec![
         ("m_l", vec![MeanFieldLayout::M_L]),
@@ -71,7 +71,7 @@ fn full_rank_gradient_matches_finite_differences_in_every_block() {
     let lay = FullRankLayout { n };
     let mut rng = rng_from_seed(4);
     let params: Vec<f64> = (0..lay.len()).map(|_| rng.random_range(-0.4..0.4)).collect();
-    let eps = elbo.draw_eps(Family::FullRank, 2, &mut rng);
+    let eps = elbo.draw_eps(Family::FullRank, 2, 0, &mut rng);
     let f = |p: &[f64]| elbo.full_rank(p, &eps).unwrap();
     let d = lay.dim();
     let blocks = vec![
@@ -131,4 +131,63 @@ fn same_seed_same_posterior() {
     let (a, b, c) = (fit(1), fit(1), fit(2));
     assert_eq!(a, b);
     assert_ne!(a.reward_mean, c.reward_mean);
+}
+
+#[test]
+fn hutchinson_trace_is_unbiased_for_the_exact_trace() {
+    use super::model::trace_cinv_s_cinv_dk;
+    use crate::kernel::{Kernel, KernelKind};
+    use crate::linalg::Cholesky;
+    let problem = small_problem(12, 5);
+    let n = problem.n();
+    let kernel = Kernel { kind: KernelKind::Matern32, log_lengthscale: 0.3, log_variance: 0.0 };
+    let mut c = faer::Mat::<f64>::zeros(n, n);
+    let mut dk = faer::Mat::<f64>::zeros(n, n);
+    for i in 0..n {
+        for j in 0..n {
+            let (k, g) = kernel.eval_with_grad(problem.dist[(i, j)]);
+            c[(i, j)] = k + if i == j { 0.2 } else { 0.0 };
+            dk[(i, j)] = g;
+        }
+    }
+    let cinv = Cholesky::new(&c, "test").unwrap().inverse();
+    let mut rng = rng_from_seed(9);
+    let s2: Vec<f64> = (0..n).map(|_| rng.random_range(0.05..1.0)).collect();
+    let exact = trace_cinv_s_cinv_dk(&cinv, &dk, &s2, &[]);
+    // The exact trace against a plain triple loop.
+    let mut direct = 0.0;
+    for i in 0..n {
+        for j in 0..n {
+            let m: f64 = (0..n).map(|k| cinv[(i, k)] * s2[k] * cinv[(k, j)]).sum();
+            direct += m * dk[(j, i)];
+        }
+    }
+    assert!((exact - direct).abs() < 1e-9 * direct.abs().max(1.0), "{exact} vs {direct}");
+    // Many probes average to the exact value; a single draw differs from it.
+    let draws = 4000;
+    let mut total = 0.0;
+    for _ in 0..draws {
+        let z: Vec<f64> = (0..4 * n).map(|_| if rng.random_bool(0.5) { 1.0 } else { -1.0 }).collect();
+        total += trace_cinv_s_cinv_dk(&cinv, &dk, &s2, &z);
+    }
+    let mean = total / draws as f64;
+    assert!((mean - exact).abs() < 0.02 * exact.abs(), "Hutchinson mean {mean} vs exact {exact}");
+}
+
+#[test]
+fn convergence_check_stops_early_at_the_long_run_posterior() {
+    // 60 noisy 2-D states: the ELBO estimate jitters, so only a noise-aware check can fire.
+    let problem = small_problem(60, 11);
+    let fit = |tolerance: f64, max_iterations: usize| {
+        let cfg = AdviConfig { tolerance, max_iterations, ..Default::default() };
+        fit_ptr(&problem, &PtrPriors::default(), &cfg, &mut rng_from_seed(3), &mut Silent).unwrap()
+    };
+    let early = fit(1e-4, 10_000);
+    let long = fit(0.0, 5_000);
+    assert!(early.converged && !long.converged);
+    assert!(early.elbo_trace.len() < 2_000, "stopped after {} iterations", early.elbo_trace.len());
+    let rho = spearman_rho(early.reward_mean.as_slice().unwrap(), long.reward_mean.as_slice().unwrap()).unwrap();
+    assert!(rho > 0.98, "early vs long Spearman {rho}");
+    let tail = |p: &PtrPosterior| p.elbo_trace[p.elbo_trace.len() - 100..].iter().sum::<f64>() / 100.0;
+    assert!(tail(&early) > tail(&long) - 3.0, "early ELBO {} vs long {}", tail(&early), tail(&long));
 }
