@@ -39,6 +39,7 @@ import argparse
 import csv
 import json
 import os
+import resource
 import sys
 import time
 
@@ -207,6 +208,7 @@ def main():
         "pytensor_blas": blas,
         "floatX": pytensor.config.floatX,
         "openblas_num_threads": os.environ.get("OPENBLAS_NUM_THREADS"),
+        "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
     }
     timing.update(draws_info)
     with open(os.path.join(args.out, "timing.json"), "w") as f:

@@ -64,9 +64,12 @@ pub struct CompareArgs {
     /// Output folder of `ptrank bench gp-ptr`.
     #[arg(long)]
     pub ours: PathBuf,
-    /// Output folder of `bench/pymc_gp_ptr.py`.
+    /// Output folder of `bench/pymc_gp_ptr.py` with PyMC's defaults (timed).
     #[arg(long)]
     pub pymc: PathBuf,
+    /// Output folder of a converged PyMC run on the same inputs (agreement only).
+    #[arg(long)]
+    pub reference: Option<PathBuf>,
 }
 
 /// What `bench gp-ptr` measured.
@@ -231,18 +234,33 @@ fn read_rewards(path: &Path) -> Result<Vec<f64>> {
 
 fn run_compare(args: &CompareArgs) -> Result<()> {
     let ours = read_rewards(&args.ours.join("rewards.csv"))?;
-    let theirs = read_rewards(&args.pymc.join("rewards.csv"))?;
-    if ours.len() != theirs.len() {
-        bail!("{} rewards here but {} from PyMC", ours.len(), theirs.len());
-    }
-    let rho = spearman_rho(&ours, &theirs).unwrap_or(f64::NAN);
-    let ot: GpPtrTiming = serde_json::from_str(&std::fs::read_to_string(args.ours.join("timing.json"))?)?;
-    let pt: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(args.pymc.join("timing.json"))?)?;
+    let agreement = |dir: &Path| -> Result<Option<f64>> {
+        let t = read_pymc_timing(dir)?;
+        if t["time_iters_mode"].as_bool().unwrap_or(false) {
+            // A timing-only run stops long before convergence: its rewards say nothing.
+            return Ok(None);
+        }
+        let theirs = read_rewards(&dir.join("rewards.csv"))?;
+        if ours.len() != theirs.len() {
+            bail!("{} rewards in {} but {} in {}", ours.len(), args.ours.display(), theirs.len(), dir.display());
+        }
+        Ok(spearman_rho(&ours, &theirs))
+    };
+    let path = args.ours.join("timing.json");
+    let text = std::fs::read_to_string(&path).with_context(|| format!("{}: cannot read", path.display()))?;
+    let ot: GpPtrTiming =
+        serde_json::from_str(&text).with_context(|| format!("{}: not a timing file", path.display()))?;
+    let pt = read_pymc_timing(&args.pymc)?;
     let p_iter = pt["s_per_iter"].as_f64().unwrap_or(f64::NAN);
-    let p_iters = pt["iterations"].as_f64().unwrap_or(f64::NAN);
+    let p_iters = pt["iterations"].as_u64().unwrap_or(0);
     let p_fit = p_iter * 10_000.0;
+    let fmt_rho = |r: Option<f64>| r.map_or("—".to_string(), |r| format!("{r:.3}"));
+    let reference = match &args.reference {
+        Some(dir) => fmt_rho(agreement(dir)?),
+        None => "—".to_string(),
+    };
     println!(
-        "| {} | {} | {:.3} s ({} it, {:.2} ms/it) | {:.1} MiB | {:.1} s ({:.2} ms/it × 10 000; ran {} it) | {:.0}× | {:.3} |",
+        "| {} | {} | {:.2} s ({} it, {:.2} ms/it) | {:.0} MiB | {:.1} s ({:.2} ms/it{}) | {:.0} MiB | {:.0}× | {} | {} |",
         ot.n_states,
         ot.n_pairs,
         ot.fit_s,
@@ -251,11 +269,19 @@ fn run_compare(args: &CompareArgs) -> Result<()> {
         ot.peak_rss_mib.unwrap_or(f64::NAN),
         p_fit,
         1e3 * p_iter,
-        p_iters,
+        if p_iters >= 10_000 { String::new() } else { format!(", timed over {p_iters} it") },
+        pt["peak_rss_mib"].as_f64().unwrap_or(f64::NAN),
         p_fit / ot.fit_s,
-        rho
+        fmt_rho(agreement(&args.pymc)?),
+        reference,
     );
     Ok(())
+}
+
+fn read_pymc_timing(dir: &Path) -> Result<serde_json::Value> {
+    let path = dir.join("timing.json");
+    let text = std::fs::read_to_string(&path).with_context(|| format!("{}: cannot read", path.display()))?;
+    serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))
 }
 
 /// Runs a bench subcommand.

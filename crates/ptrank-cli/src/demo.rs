@@ -17,8 +17,8 @@ use ptrank_envs::GridWorld;
 use ptrank_learn::{GpLtrConfig, GpPtrConfig, SavedModel};
 use ptrank_policy::GpMpcExplorer;
 
-use crate::plot::{Panel, grid_panels};
 use crate::progress::BarObserver;
+use ptrank_experiments::plot::{Panel, grid_panels};
 
 /// Run the built-in grid-world example end to end.
 #[derive(Debug, Args)]

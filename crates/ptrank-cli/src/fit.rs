@@ -54,6 +54,11 @@ pub struct FitArgs {
 
 /// Reads a learner config from TOML.
 pub fn read_config(path: &Path) -> Result<GpPtrConfig> {
+    read_toml(path)
+}
+
+/// Reads any config from TOML, naming the file in errors.
+pub fn read_toml<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T> {
     let text = std::fs::read_to_string(path).with_context(|| format!("{}: cannot read config", path.display()))?;
     toml::from_str(&text).map_err(|e| {
         let msg = e.message().replace('\n', " ");

@@ -3,9 +3,9 @@
 mod bench;
 mod demo;
 mod fit;
-mod plot;
 mod predict;
 mod progress;
+mod reproduce;
 
 use std::process::ExitCode;
 
@@ -32,6 +32,9 @@ enum Command {
     Evaluate(predict::EvaluateArgs),
     /// The built-in example: grid world, exploratory demonstrations, GP-PTR, figure.
     Demo(demo::DemoArgs),
+    /// The paper's studies: grid-world tables and sweeps.
+    #[command(subcommand)]
+    Reproduce(reproduce::ReproduceCommand),
     /// Benchmarks (timings and memory for docs/PERFORMANCE.md).
     #[command(subcommand)]
     Bench(bench::BenchCommand),
@@ -44,6 +47,7 @@ fn main() -> ExitCode {
         Command::Predict(a) => predict::run_predict(a),
         Command::Evaluate(a) => predict::run_evaluate(a),
         Command::Demo(a) => demo::run(a),
+        Command::Reproduce(r) => reproduce::run(r),
         Command::Bench(b) => bench::run(b),
     };
     match result {

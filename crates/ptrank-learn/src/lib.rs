@@ -2,7 +2,9 @@
 //!
 //! Every reward learner of ptrank, each a `FooConfig` that [`RewardLearner::fit`]s into a `Foo`
 //! model: [`GpPtrConfig`] → [`GpPtr`] (probabilistic temporal ranking with a GP reward) and the
-//! baseline [`GpLtrConfig`] → [`GpLtr`] (reward regressed to normalised time). Models are saved
+//! baselines [`GpLtrConfig`] → [`GpLtr`] (reward regressed to normalised time),
+//! [`GpMeIrlConfig`] → [`GpMeIrl`] (maximum-entropy IRL with a GP reward) and [`TrexConfig`] →
+//! [`Trex`] (Bradley–Terry over ranked snippets; D-REX is T-REX on noise-ranked rollouts). Models are saved
 //! and loaded through [`SavedModel`] as a folder of `model.json` + `weights.safetensors`
 //! ([`model_file`]).
 //!
@@ -22,13 +24,21 @@
 //!
 //! [`RewardLearner::fit`]: ptrank_core::RewardLearner::fit
 
+pub mod drex;
 pub mod encoder;
 pub mod gp_ptr;
+pub mod grid;
 pub mod ltr;
+pub mod maxent;
+pub mod mlp;
 pub mod model_file;
 pub mod saved;
+pub mod trex;
 
+pub use drex::DrexConfig;
 pub use gp_ptr::{FitReport, GpPtr, GpPtrConfig};
 pub use ltr::{GpLtr, GpLtrConfig};
+pub use maxent::{GpMeIrl, GpMeIrlConfig};
 pub use ptrank_core::RewardLearner;
 pub use saved::SavedModel;
+pub use trex::{Trex, TrexConfig};

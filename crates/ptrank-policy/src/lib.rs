@@ -1,7 +1,10 @@
 //! # ptrank-policy
 //!
-//! Demonstrators and planners. For now: [`GpMpcExplorer`], the exploratory grid-world
-//! demonstrator of the paper's "Grid world — exploratory demonstrations".
+//! Demonstrators and planners: [`ValueIteration`] (greedy, finite-horizon or discounted, with a
+//! risk-aware reward `mean + κ·std`), [`soft_value_iteration`] and [`visitation_frequencies`]
+//! for maximum-entropy IRL, the [`optimal_demonstration`] of the grid world, and
+//! [`GpMpcExplorer`], the exploratory demonstrator of the paper's "Grid world — exploratory
+//! demonstrations".
 //!
 //! ```
 //! use ptrank_core::rng_from_seed;
@@ -15,5 +18,12 @@
 //! ```
 
 pub mod explorer;
+pub mod optimal;
+pub mod value_iteration;
 
 pub use explorer::GpMpcExplorer;
+pub use optimal::optimal_demonstration;
+pub use value_iteration::{
+    Horizon, Plan, SoftPlan, TabularMdp, ValueIteration, grid_index, grid_rewards, grid_rewards_risk_aware, risk_aware,
+    soft_value_iteration, visitation_frequencies,
+};

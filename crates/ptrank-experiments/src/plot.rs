@@ -65,6 +65,8 @@ fn draw(
         chart
             .configure_mesh()
             .disable_mesh()
+            .x_label_formatter(&|v| format!("{v:.0}"))
+            .y_label_formatter(&|v| format!("{v:.0}"))
             .label_style(("sans-serif", 12))
             .draw()
             .map_err(|e| anyhow!("drawing failed: {e}"))?;
@@ -89,6 +91,74 @@ fn draw(
             .draw_series(std::iter::once(Cross::new((goal.0 as f64, goal.1 as f64), 7, WHITE.stroke_width(3))))
             .map_err(|e| anyhow!("drawing failed: {e}"))?;
     }
+    root.present().map_err(|e| anyhow!("{}: cannot write figure: {e}", file.display()))?;
+    Ok(())
+}
+
+/// One line of a [`line_plot`]: a name and `(x, y)` points.
+pub struct Series {
+    /// Legend entry.
+    pub name: String,
+    /// Points, in x order.
+    pub points: Vec<(f64, f64)>,
+}
+
+/// Draws lines with markers and a legend (written atomically, like [`grid_panels`]).
+pub fn line_plot(path: &Path, title: &str, x_label: &str, y_label: &str, series: &[Series]) -> Result<()> {
+    ensure_font();
+    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let tmp = dir.join(format!(".{}.tmp.png", path.file_name().and_then(|n| n.to_str()).unwrap_or("figure")));
+    let result = draw_lines(&tmp, title, x_label, y_label, series);
+    if let Err(e) = result {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(e);
+    }
+    std::fs::rename(&tmp, path).with_context(|| format!("{}: cannot write figure", path.display()))
+}
+
+fn draw_lines(file: &Path, title: &str, x_label: &str, y_label: &str, series: &[Series]) -> Result<()> {
+    let pts = || series.iter().flat_map(|s| s.points.iter());
+    let (x0, x1) = pts().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p.0), b.max(p.0)));
+    let (y0, y1) = pts().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p.1), b.max(p.1)));
+    if !(x0.is_finite() && y0.is_finite()) {
+        return Err(anyhow!("nothing to plot"));
+    }
+    let pad = |a: f64, b: f64| if b > a { 0.05 * (b - a) } else { 0.5 };
+    let (px, py) = (pad(x0, x1), pad(y0, y1));
+    let root = BitMapBackend::new(file, (720, 480)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| anyhow!("drawing failed: {e}"))?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 20))
+        .margin(14)
+        .x_label_area_size(40)
+        .y_label_area_size(50)
+        .build_cartesian_2d(x0 - px..x1 + px, y0 - py..y1 + py)
+        .map_err(|e| anyhow!("drawing failed: {e}"))?;
+    chart
+        .configure_mesh()
+        .x_desc(x_label)
+        .y_desc(y_label)
+        .label_style(("sans-serif", 13))
+        .draw()
+        .map_err(|e| anyhow!("drawing failed: {e}"))?;
+    for (k, s) in series.iter().enumerate() {
+        let color = Palette99::pick(k).to_rgba();
+        chart
+            .draw_series(LineSeries::new(s.points.iter().copied(), color.stroke_width(2)))
+            .map_err(|e| anyhow!("drawing failed: {e}"))?
+            .label(s.name.clone())
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2)));
+        chart
+            .draw_series(s.points.iter().map(|&p| Circle::new(p, 3, color.filled())))
+            .map_err(|e| anyhow!("drawing failed: {e}"))?;
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 13))
+        .draw()
+        .map_err(|e| anyhow!("drawing failed: {e}"))?;
     root.present().map_err(|e| anyhow!("{}: cannot write figure: {e}", file.display()))?;
     Ok(())
 }

@@ -1,0 +1,684 @@
+//! The grid-world study of the paper (sections "Grid world — optimal demonstrations" and
+//! "— exploratory demonstrations", Tables 1–2, Figs. 5–8).
+//!
+//! For each of `envs` random environments (goal uniform over the cells) the demonstrator makes
+//! `demos_per_env` demonstrations from random starts (never the goal); every method infers a
+//! reward over all cells from them; finite-horizon value iteration on the inferred reward (the
+//! mean for GP rewards, as in the paper) gives a greedy policy; the policy is rolled out from
+//! `trials` random starts for `horizon` moves, and the *true* reward it collects is the trial's
+//! return. The oracle plans on the true reward; the random policy picks moves uniformly.
+//!
+//! The paper does not give the grid size, the attractor's width or the horizon. Ours:
+//! 10 × 10 cells, peak 1, width 1.5 cells, horizon 15 moves — chosen once, before running any
+//! method, so that the oracle's mean return (≈ 9.5) is on the scale of the paper's best numbers.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use anyhow::{Context, Result, bail};
+use ndarray::Array2;
+use ptrank_core::{Demonstrations, RewardLearner, RewardModel, Trajectory, rng_from_seed};
+use ptrank_envs::{Cell, GridWorld};
+use ptrank_learn::{DrexConfig, GpLtrConfig, GpMeIrlConfig, GpPtrConfig, TrexConfig};
+use ptrank_policy::{GpMpcExplorer, Horizon, TabularMdp, ValueIteration, grid_index, optimal_demonstration};
+use rand::{Rng, RngExt};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+/// Who makes the demonstrations.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Demonstrator {
+    /// Shortest paths to the known goal (Table 1).
+    Optimal,
+    /// The GP-MPC explorer, which must search for the goal (Table 2).
+    Exploratory,
+}
+
+impl Demonstrator {
+    /// The name used on the command line and in files.
+    pub fn name(self) -> &'static str {
+        match self {
+            Demonstrator::Optimal => "optimal",
+            Demonstrator::Exploratory => "exploratory",
+        }
+    }
+}
+
+/// A method of the study.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Method {
+    /// Probabilistic temporal ranking with a GP reward.
+    GpPtr,
+    /// Maximum-entropy IRL with a GP reward.
+    GpMeIrl,
+    /// Linear temporal ranking (reward regressed to normalised time).
+    GpLtr,
+    /// T-REX, demonstrations ranked by length (shorter better).
+    Trex,
+    /// D-REX, noise-injected behaviour-cloning rollouts ranked by noise.
+    Drex,
+    /// Value iteration on the true reward.
+    Oracle,
+    /// Uniformly random moves.
+    Random,
+}
+
+impl Method {
+    /// Every method, in table order.
+    pub const ALL: [Method; 7] =
+        [Method::GpPtr, Method::GpMeIrl, Method::GpLtr, Method::Trex, Method::Drex, Method::Oracle, Method::Random];
+
+    /// The name used in `results.csv`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::GpPtr => "gp-ptr",
+            Method::GpMeIrl => "gp-me-irl",
+            Method::GpLtr => "gp-ltr",
+            Method::Trex => "t-rex",
+            Method::Drex => "d-rex",
+            Method::Oracle => "oracle",
+            Method::Random => "random",
+        }
+    }
+
+    /// The method of a `results.csv` name.
+    pub fn from_name(s: &str) -> Option<Method> {
+        Method::ALL.into_iter().find(|m| m.name() == s)
+    }
+
+    /// The paper's mean ± std of total return, when it reports one.
+    pub fn paper(self, demos: Demonstrator) -> Option<(f64, f64)> {
+        match (demos, self) {
+            (Demonstrator::Optimal, Method::GpPtr) => Some((9.51, 4.92)),
+            (Demonstrator::Optimal, Method::GpMeIrl) => Some((9.58, 4.90)),
+            (Demonstrator::Optimal, Method::GpLtr) => Some((7.39, 5.72)),
+            (Demonstrator::Exploratory, Method::GpPtr) => Some((7.42, 4.82)),
+            (Demonstrator::Exploratory, Method::GpMeIrl) => Some((3.31, 4.24)),
+            (Demonstrator::Exploratory, Method::GpLtr) => Some((2.77, 4.30)),
+            (Demonstrator::Exploratory, Method::Trex) => Some((0.42, 1.59)),
+            (Demonstrator::Exploratory, Method::Drex) => Some((0.49, 2.10)),
+            _ => None,
+        }
+    }
+}
+
+/// The study's settings; `Default` is what `docs/RESULTS.md` reports.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct GridStudy {
+    /// Cells per side.
+    pub size: usize,
+    /// Reward at the goal.
+    pub peak: f64,
+    /// Width of the Gaussian attractor, in cells.
+    pub width: f64,
+    /// Moves per evaluation rollout (and the value-iteration horizon).
+    pub horizon: usize,
+    /// Who demonstrates.
+    pub demonstrator: Demonstrator,
+    /// Environments.
+    pub envs: usize,
+    /// Evaluation starts per environment.
+    pub trials: usize,
+    /// Demonstrations per environment.
+    pub demos_per_env: usize,
+    /// Methods to run.
+    pub methods: Vec<Method>,
+    /// GP-PTR settings.
+    pub gp_ptr: GpPtrConfig,
+    /// GP-ME-IRL settings (`grid_size` is set from `size`).
+    pub gp_me_irl: GpMeIrlConfig,
+    /// GP-LTR settings.
+    pub gp_ltr: GpLtrConfig,
+    /// T-REX settings.
+    pub trex: TrexConfig,
+    /// D-REX settings (`grid_size` is set from `size`).
+    pub drex: DrexConfig,
+    /// The exploratory demonstrator.
+    pub explorer: GpMpcExplorer,
+}
+
+impl Default for GridStudy {
+    fn default() -> Self {
+        Self {
+            size: 10,
+            peak: 1.0,
+            width: 1.5,
+            horizon: 15,
+            demonstrator: Demonstrator::Exploratory,
+            envs: 100,
+            trials: 100,
+            demos_per_env: 5,
+            methods: Method::ALL.to_vec(),
+            gp_ptr: GpPtrConfig::default(),
+            gp_me_irl: GpMeIrlConfig::default(),
+            gp_ltr: GpLtrConfig::default(),
+            trex: TrexConfig::default(),
+            drex: DrexConfig::default(),
+            explorer: GpMpcExplorer::default(),
+        }
+    }
+}
+
+/// One row of `results.csv`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ResultRow {
+    /// Environment index.
+    pub env: usize,
+    /// Method name.
+    pub method: String,
+    /// Trial index.
+    pub trial: usize,
+    /// True reward collected over the horizon.
+    #[serde(rename = "return")]
+    pub ret: f64,
+}
+
+/// What one environment produced: returns per method and trial, the world, the demonstrations
+/// and every method's reward map (for figures), and methods whose fit failed.
+pub struct EnvOutcome {
+    /// Environment index.
+    pub env: usize,
+    /// The world.
+    pub world: GridWorld,
+    /// The demonstrations, as cells.
+    pub demos: Vec<Vec<Cell>>,
+    /// Reward per cell (`x · size + y`) of each learned method.
+    pub maps: BTreeMap<Method, Vec<f64>>,
+    /// Returns of each method, one per trial.
+    pub returns: BTreeMap<Method, Vec<f64>>,
+    /// Methods whose fit failed here, with the error (they act on a flat reward).
+    pub failures: Vec<(Method, String)>,
+}
+
+impl GridStudy {
+    /// Checks ranges.
+    pub fn validate(&self) -> Result<()> {
+        if self.size < 2 {
+            bail!("size must be at least 2");
+        }
+        if !(self.width > 0.0 && self.peak > 0.0) {
+            bail!("peak and width must be positive");
+        }
+        if self.horizon == 0 || self.envs == 0 || self.trials == 0 || self.demos_per_env == 0 {
+            bail!("horizon, envs, trials and demos_per_env must be at least 1");
+        }
+        if self.methods.is_empty() {
+            bail!("no methods to run");
+        }
+        Ok(())
+    }
+
+    /// The random world of environment `env` (its own seed, so shards agree).
+    pub fn world(&self, seed: u64, env: usize) -> (GridWorld, impl Rng + use<>) {
+        let mut rng = env_rng(seed, env);
+        let mut world = GridWorld::random(self.size, &mut rng);
+        world.peak = self.peak;
+        world.width = self.width;
+        (world, rng)
+    }
+
+    /// A random cell other than the goal.
+    fn start(world: &GridWorld, rng: &mut dyn Rng) -> Cell {
+        loop {
+            let c = world.random_cell(rng);
+            if c != world.goal {
+                return c;
+            }
+        }
+    }
+
+    /// `n` demonstrations in `world`.
+    pub fn demonstrate(&self, world: &GridWorld, n: usize, rng: &mut dyn Rng) -> Result<Vec<Vec<Cell>>> {
+        (0..n)
+            .map(|_| {
+                let s = Self::start(world, rng);
+                Ok(match self.demonstrator {
+                    Demonstrator::Optimal => optimal_demonstration(world, s, rng),
+                    Demonstrator::Exploratory => self.explorer.demonstrate(world, s, rng)?,
+                })
+            })
+            .collect()
+    }
+
+    /// Fits `method` on `paths` and returns its reward on every cell.
+    pub fn reward_map(
+        &self,
+        method: Method,
+        world: &GridWorld,
+        paths: &[Vec<Cell>],
+        rng: &mut dyn Rng,
+    ) -> Result<Vec<f64>> {
+        let cells = world.cells();
+        if method == Method::Oracle {
+            return Ok(cells.iter().map(|&c| world.reward(c)).collect());
+        }
+        let trajs = paths
+            .iter()
+            .map(|p| Trajectory::from_states(GridWorld::observe_all(p)))
+            .collect::<ptrank_core::Result<Vec<_>>>()?;
+        let demos = Demonstrations::new(trajs)?;
+        let x = GridWorld::observe_all(&cells);
+        let eval = |m: &dyn RewardModel| -> Result<Vec<f64>> { Ok(m.reward_batch(x.view())?.to_vec()) };
+        match method {
+            Method::GpPtr => eval(&self.gp_ptr.fit(&demos, rng)?),
+            Method::GpMeIrl => {
+                eval(&GpMeIrlConfig { grid_size: self.size, ..self.gp_me_irl.clone() }.fit(&demos, rng)?)
+            }
+            Method::GpLtr => eval(&self.gp_ltr.fit(&demos, rng)?),
+            Method::Trex => eval(&self.trex.fit(&demos, rng)?),
+            Method::Drex => eval(&DrexConfig { grid_size: self.size, ..self.drex.clone() }.fit(&demos, rng)?),
+            Method::Oracle | Method::Random => unreachable!("handled above"),
+        }
+    }
+
+    /// Returns of the greedy finite-horizon policy on `rewards` from each start.
+    pub fn evaluate(&self, world: &GridWorld, mdp: &TabularMdp, rewards: &[f64], starts: &[Cell]) -> Result<Vec<f64>> {
+        let plan = ValueIteration { horizon: Horizon::Finite { steps: self.horizon } }.solve(mdp, rewards)?;
+        let cells = world.cells();
+        Ok(starts
+            .iter()
+            .map(|&s| {
+                let path = plan.rollout(mdp, grid_index(world, s), self.horizon);
+                path[1..].iter().map(|&i| world.reward(cells[i])).sum()
+            })
+            .collect())
+    }
+
+    fn random_returns(&self, world: &GridWorld, starts: &[Cell], rng: &mut dyn Rng) -> Vec<f64> {
+        starts
+            .iter()
+            .map(|&s| {
+                let mut c = s;
+                (0..self.horizon)
+                    .map(|_| {
+                        c = world.step(c, ptrank_envs::GridAction::ALL[rng.random_range(0..4)]);
+                        world.reward(c)
+                    })
+                    .sum()
+            })
+            .collect()
+    }
+
+    /// Runs every method on environment `env`.
+    pub fn run_env(&self, seed: u64, env: usize) -> Result<EnvOutcome> {
+        let (world, mut rng) = self.world(seed, env);
+        let demos = self.demonstrate(&world, self.demos_per_env, &mut rng)?;
+        let starts: Vec<Cell> = (0..self.trials).map(|_| Self::start(&world, &mut rng)).collect();
+        self.run_methods(world, env, demos, &starts, &mut rng)
+    }
+
+    /// Fits and evaluates every method on given demonstrations and starts.
+    pub fn run_methods(
+        &self,
+        world: GridWorld,
+        env: usize,
+        demos: Vec<Vec<Cell>>,
+        starts: &[Cell],
+        rng: &mut dyn Rng,
+    ) -> Result<EnvOutcome> {
+        let mdp = TabularMdp::grid(&world);
+        let mut maps = BTreeMap::new();
+        let mut returns = BTreeMap::new();
+        let mut failures = Vec::new();
+        for &m in &self.methods {
+            if m == Method::Random {
+                returns.insert(m, self.random_returns(&world, starts, rng));
+                continue;
+            }
+            // Each method gets its own stream, so adding or removing one leaves the others unchanged.
+            let mut mrng = rng_from_seed(rng.random::<u64>() ^ (m as u64));
+            let map = match self.reward_map(m, &world, &demos, &mut mrng) {
+                Ok(map) => map,
+                Err(e) => {
+                    failures.push((m, format!("{e:#}")));
+                    vec![0.0; world.size * world.size]
+                }
+            };
+            returns.insert(m, self.evaluate(&world, &mdp, &map, starts)?);
+            maps.insert(m, map);
+        }
+        Ok(EnvOutcome { env, world, demos, maps, returns, failures })
+    }
+
+    /// Runs the environments of shard `shard = (i, n)` (those with `env % n == i`) in parallel,
+    /// calling `progress` after each one.
+    pub fn run(&self, seed: u64, shard: (usize, usize), progress: &(dyn Fn() + Sync)) -> Result<Vec<EnvOutcome>> {
+        self.validate()?;
+        let (i, n) = shard;
+        if n == 0 || i >= n {
+            bail!("shard {i}/{n}: need 0 ≤ i < n");
+        }
+        let envs: Vec<usize> = (0..self.envs).filter(|e| e % n == i).collect();
+        let mut out: Vec<EnvOutcome> = envs
+            .par_iter()
+            .map(|&e| {
+                let r = self.run_env(seed, e).with_context(|| format!("environment {e}"));
+                progress();
+                r
+            })
+            .collect::<Result<_>>()?;
+        out.sort_by_key(|o| o.env);
+        Ok(out)
+    }
+}
+
+/// The seeded stream of environment `env`.
+pub fn env_rng(seed: u64, env: usize) -> impl Rng + use<> {
+    rng_from_seed(seed.wrapping_mul(0x9E37_79B9_7F4A_7C15).wrapping_add(env as u64))
+}
+
+/// The rows of `results.csv` for outcomes.
+pub fn rows(outcomes: &[EnvOutcome]) -> Vec<ResultRow> {
+    let mut rows = Vec::new();
+    for o in outcomes {
+        for (m, rets) in &o.returns {
+            for (trial, &ret) in rets.iter().enumerate() {
+                rows.push(ResultRow { env: o.env, method: m.name().to_string(), trial, ret });
+            }
+        }
+    }
+    rows
+}
+
+/// Writes `results.csv` atomically.
+pub fn write_results(path: &Path, rows: &[ResultRow]) -> Result<()> {
+    ptrank_core::io::write_file_atomically(path, |w| {
+        let mut wr = csv::Writer::from_writer(w);
+        for r in rows {
+            wr.serialize(r).map_err(|e| ptrank_core::Error::format(path, e.to_string()))?;
+        }
+        wr.flush().map_err(|e| ptrank_core::Error::io(path, e))
+    })?;
+    Ok(())
+}
+
+/// Reads a `results.csv`, checking every row.
+pub fn read_results(path: &Path) -> Result<Vec<ResultRow>> {
+    let mut rd = csv::Reader::from_path(path).with_context(|| format!("{}: cannot read", path.display()))?;
+    let mut rows = Vec::new();
+    for (k, r) in rd.deserialize::<ResultRow>().enumerate() {
+        let r = r.with_context(|| format!("{}: row {}", path.display(), k + 2))?;
+        if Method::from_name(&r.method).is_none() {
+            bail!("{}: row {}: unknown method `{}`", path.display(), k + 2, r.method);
+        }
+        if !r.ret.is_finite() {
+            bail!("{}: row {}: return is not finite", path.display(), k + 2);
+        }
+        rows.push(r);
+    }
+    if rows.is_empty() {
+        bail!("{}: no results", path.display());
+    }
+    Ok(rows)
+}
+
+/// Mean and (population) standard deviation.
+pub fn mean_std(v: &[f64]) -> (f64, f64) {
+    let n = v.len().max(1) as f64;
+    let m = v.iter().sum::<f64>() / n;
+    (m, (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / n).sqrt())
+}
+
+/// The Markdown summary: mean ± std of total return per method over every environment and
+/// trial, the normalised return `(method − random) / (oracle − random)` of the means, and the
+/// paper's numbers beside ours.
+pub fn summary(rows: &[ResultRow], demonstrator: Demonstrator, header: &str) -> String {
+    let mut by: BTreeMap<Method, Vec<f64>> = BTreeMap::new();
+    let mut envs = std::collections::BTreeSet::new();
+    for r in rows {
+        if let Some(m) = Method::from_name(&r.method) {
+            by.entry(m).or_default().push(r.ret);
+            envs.insert(r.env);
+        }
+    }
+    let mean_of = |m: Method| by.get(&m).map(|v| mean_std(v).0);
+    let (oracle, random) = (mean_of(Method::Oracle), mean_of(Method::Random));
+    let mut s = format!("{header}\n\n");
+    s.push_str(&format!(
+        "{} demonstrations, {} environments, {} returns per method.\n\n",
+        demonstrator.name(),
+        envs.len(),
+        by.values().map(Vec::len).max().unwrap_or(0)
+    ));
+    s.push_str("| method | total return (mean ± std) | normalised | paper |\n|---|---|---|---|\n");
+    for (m, v) in &by {
+        let (mean, std) = mean_std(v);
+        let norm = match (oracle, random) {
+            (Some(o), Some(r)) if (o - r).abs() > 1e-12 => format!("{:.2}", (mean - r) / (o - r)),
+            _ => "—".into(),
+        };
+        let paper = m.paper(demonstrator).map_or("—".into(), |(a, b)| format!("{a:.2} ± {b:.2}"));
+        s.push_str(&format!("| {} | {mean:.2} ± {std:.2} | {norm} | {paper} |\n", m.name()));
+    }
+    s
+}
+
+/// What a sweep varies (Figs. 7–8).
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SweepBy {
+    /// Demonstration length: `pool` demonstrations sorted by length, learned from consecutive
+    /// subsets of `subset` (1–10, 11–20, … of the sorted list).
+    Length {
+        /// Demonstrations made per environment.
+        pool: usize,
+        /// Demonstrations per subset.
+        subset: usize,
+    },
+    /// Number of demonstrations: the first `k` of one list, for each `k`.
+    Count {
+        /// The numbers of demonstrations.
+        counts: Vec<usize>,
+    },
+}
+
+/// One point of a sweep: a method's mean return over the trials of one environment.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SweepRow {
+    /// Environment index.
+    pub env: usize,
+    /// Index of the point along the sweep.
+    pub point: usize,
+    /// The swept quantity: mean demonstration length (frames) or number of demonstrations.
+    pub x: f64,
+    /// Method name.
+    pub method: String,
+    /// Mean true return over the trials.
+    #[serde(rename = "return")]
+    pub ret: f64,
+}
+
+impl GridStudy {
+    /// Runs a sweep over `envs` environments in parallel.
+    pub fn sweep(&self, by: &SweepBy, seed: u64, progress: &(dyn Fn() + Sync)) -> Result<Vec<SweepRow>> {
+        self.validate()?;
+        match by {
+            SweepBy::Length { pool, subset } if *subset == 0 || pool < subset => {
+                bail!("length sweep: need 1 ≤ subset ≤ pool (got subset {subset}, pool {pool})")
+            }
+            SweepBy::Count { counts } if counts.is_empty() || counts.contains(&0) => {
+                bail!("count sweep: need one or more positive counts")
+            }
+            _ => {}
+        }
+        let per_env = |env: usize| -> Result<Vec<SweepRow>> {
+            let (world, mut rng) = self.world(seed, env);
+            let starts: Vec<Cell> = (0..self.trials).map(|_| Self::start(&world, &mut rng)).collect();
+            let subsets: Vec<Vec<Vec<Cell>>> = match by {
+                SweepBy::Length { pool, subset } => {
+                    let mut demos = self.demonstrate(&world, *pool, &mut rng)?;
+                    demos.sort_by_key(Vec::len);
+                    demos.chunks_exact(*subset).map(<[Vec<Cell>]>::to_vec).collect()
+                }
+                SweepBy::Count { counts } => {
+                    let most = counts.iter().copied().max().unwrap_or(1);
+                    let demos = self.demonstrate(&world, most, &mut rng)?;
+                    counts.iter().map(|&k| demos[..k].to_vec()).collect()
+                }
+            };
+            let mut rows = Vec::new();
+            for (point, demos) in subsets.into_iter().enumerate() {
+                let x = match by {
+                    SweepBy::Length { .. } => demos.iter().map(Vec::len).sum::<usize>() as f64 / demos.len() as f64,
+                    SweepBy::Count { .. } => demos.len() as f64,
+                };
+                let o = self.run_methods(world.clone(), env, demos, &starts, &mut rng)?;
+                for (m, rets) in &o.returns {
+                    rows.push(SweepRow { env, point, x, method: m.name().into(), ret: mean_std(rets).0 });
+                }
+            }
+            progress();
+            Ok(rows)
+        };
+        let parts: Vec<Vec<SweepRow>> = (0..self.envs)
+            .into_par_iter()
+            .map(|e| per_env(e).with_context(|| format!("environment {e}")))
+            .collect::<Result<_>>()?;
+        Ok(parts.into_iter().flatten().collect())
+    }
+}
+
+/// Sweep rows averaged over environments: per method, `(mean x, mean return, standard error)`
+/// at each point.
+pub fn sweep_curves(rows: &[SweepRow]) -> BTreeMap<Method, Vec<(f64, f64, f64)>> {
+    let mut acc: BTreeMap<(Method, usize), (Vec<f64>, Vec<f64>)> = BTreeMap::new();
+    for r in rows {
+        if let Some(m) = Method::from_name(&r.method) {
+            let e = acc.entry((m, r.point)).or_default();
+            e.0.push(r.x);
+            e.1.push(r.ret);
+        }
+    }
+    let mut out: BTreeMap<Method, Vec<(f64, f64, f64)>> = BTreeMap::new();
+    for ((m, _), (xs, ys)) in acc {
+        let (mx, _) = mean_std(&xs);
+        let (my, sd) = mean_std(&ys);
+        out.entry(m).or_default().push((mx, my, sd / (ys.len() as f64).sqrt()));
+    }
+    out
+}
+
+/// A Markdown table of [`sweep_curves`].
+pub fn sweep_table(rows: &[SweepRow], x_name: &str) -> String {
+    let curves = sweep_curves(rows);
+    let methods: Vec<Method> = curves.keys().copied().collect();
+    let points = curves.values().map(Vec::len).max().unwrap_or(0);
+    let mut s = format!("| {x_name} |");
+    for m in &methods {
+        s.push_str(&format!(" {} |", m.name()));
+    }
+    s.push_str(&format!("\n|---|{}\n", "---|".repeat(methods.len())));
+    for p in 0..points {
+        let x = curves.values().find_map(|c| c.get(p).map(|v| v.0)).unwrap_or(f64::NAN);
+        s.push_str(&format!("| {x:.1} |"));
+        for m in &methods {
+            match curves[m].get(p) {
+                Some((_, y, se)) => s.push_str(&format!(" {y:.2} ± {se:.2} |")),
+                None => s.push_str(" — |"),
+            }
+        }
+        s.push('\n');
+    }
+    s
+}
+
+/// Demonstrations as `[x, y]` frames, for saving beside results.
+pub fn demos_array(paths: &[Vec<Cell>]) -> Array2<f32> {
+    let all: Vec<Cell> = paths.iter().flatten().copied().collect();
+    GridWorld::observe_all(&all)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn smoke(demonstrator: Demonstrator) -> GridStudy {
+        let mut s = GridStudy { envs: 3, trials: 5, size: 6, demonstrator, ..GridStudy::default() };
+        s.gp_ptr.advi.max_iterations = 400;
+        s.gp_me_irl.iterations = 100;
+        s.trex.epochs = 5;
+        s.drex.trex.epochs = 5;
+        s
+    }
+
+    #[test]
+    fn smoke_study_is_well_formed_and_reproducible() {
+        let study = smoke(Demonstrator::Exploratory);
+        let out = study.run(7, (0, 1), &|| {}).unwrap();
+        assert_eq!(out.len(), 3);
+        let r = rows(&out);
+        assert_eq!(r.len(), 3 * 5 * Method::ALL.len());
+        // The oracle is never beaten: it plans on the true reward with the same horizon.
+        for o in &out {
+            let oracle = &o.returns[&Method::Oracle];
+            for (m, rets) in &o.returns {
+                for (a, b) in rets.iter().zip(oracle) {
+                    assert!(a <= &(b + 1e-9), "{} beat the oracle", m.name());
+                }
+            }
+        }
+        let md = summary(&r, Demonstrator::Exploratory, "# test");
+        for m in Method::ALL {
+            assert!(md.contains(&format!("| {} |", m.name())), "{md}");
+        }
+        assert!(md.contains("| oracle | ") && md.contains("| 1.00 |"));
+        // Same seed, same rows; shards partition the environments.
+        assert_eq!(rows(&study.run(7, (0, 1), &|| {}).unwrap()), r);
+        let mut sharded = rows(&study.run(7, (0, 2), &|| {}).unwrap());
+        sharded.extend(rows(&study.run(7, (1, 2), &|| {}).unwrap()));
+        sharded.sort_by(|a, b| (a.env, &a.method, a.trial).cmp(&(b.env, &b.method, b.trial)));
+        let mut all = r.clone();
+        all.sort_by(|a, b| (a.env, &a.method, a.trial).cmp(&(b.env, &b.method, b.trial)));
+        assert_eq!(sharded, all);
+    }
+
+    #[test]
+    fn results_round_trip_and_bad_files_are_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("results.csv");
+        let rows = vec![
+            ResultRow { env: 0, method: "gp-ptr".into(), trial: 0, ret: 1.5 },
+            ResultRow { env: 0, method: "oracle".into(), trial: 0, ret: 2.0 },
+        ];
+        write_results(&p, &rows).unwrap();
+        assert_eq!(read_results(&p).unwrap(), rows);
+        std::fs::write(&p, "env,method,trial,return\n0,magic,0,1.0\n").unwrap();
+        assert!(read_results(&p).unwrap_err().to_string().contains("unknown method"));
+    }
+
+    #[test]
+    fn sweeps_give_one_row_per_point_method_and_environment() {
+        let mut study = smoke(Demonstrator::Exploratory);
+        study.envs = 2;
+        study.methods = vec![Method::GpPtr, Method::Oracle, Method::Random];
+        let rows = study.sweep(&SweepBy::Count { counts: vec![1, 3] }, 2, &|| {}).unwrap();
+        assert_eq!(rows.len(), 2 * 2 * 3);
+        let curves = sweep_curves(&rows);
+        assert_eq!(curves[&Method::Oracle].len(), 2);
+        assert_eq!(curves[&Method::GpPtr][1].0, 3.0);
+        let rows = study.sweep(&SweepBy::Length { pool: 6, subset: 3 }, 2, &|| {}).unwrap();
+        let c = sweep_curves(&rows);
+        assert!(c[&Method::GpPtr][0].0 <= c[&Method::GpPtr][1].0, "subsets sorted by length");
+        assert!(sweep_table(&rows, "length").lines().count() == 4);
+        assert!(study.sweep(&SweepBy::Length { pool: 2, subset: 3 }, 2, &|| {}).is_err());
+    }
+
+    #[test]
+    fn explorer_visits_more_cells_than_the_optimal_demonstrator() {
+        let (mut explored, mut direct) = (0, 0);
+        for env in 0..4 {
+            for d in [Demonstrator::Optimal, Demonstrator::Exploratory] {
+                let s = GridStudy { demonstrator: d, ..GridStudy::default() };
+                let (world, mut rng) = s.world(1, env);
+                let paths = s.demonstrate(&world, 3, &mut rng).unwrap();
+                let distinct: usize =
+                    paths.iter().map(|p| p.iter().collect::<std::collections::BTreeSet<_>>().len()).sum();
+                if d == Demonstrator::Optimal { direct += distinct } else { explored += distinct }
+            }
+        }
+        assert!(explored > direct, "explorer {explored} vs optimal {direct} distinct cells");
+    }
+}

@@ -1,0 +1,188 @@
+//! D-REX (Brown, Goo & Niekum 2020, "Better-than-demonstrator imitation learning via
+//! automatically-ranked demonstrations"): behaviour-clone the demonstrations, roll the clone out
+//! with ε-greedy noise at several levels, rank the rollouts by noise (less noise is better) and
+//! fit T-REX to that ranking. The demonstrations themselves carry no ranking.
+//!
+//! Here for the grid world (the MDP the rollouts need): the clone is a small network from the
+//! state `[x, y]` to the four moves, trained by cross-entropy on the demonstrations' moves.
+
+use ndarray::Array2;
+use ptrank_core::{Demonstrations, Error, Result, RewardLearner, Trajectory};
+use ptrank_envs::{Cell, GridAction, GridWorld};
+use rand::{Rng, RngExt};
+use serde::{Deserialize, Serialize};
+
+use crate::grid::{grid_paths, move_between};
+use crate::mlp::{Mlp, MlpAdam};
+use crate::trex::{Standardizer, Trex, TrexConfig};
+
+/// D-REX settings. The noise schedule is the paper's, ε ∈ {1.0, 0.75, 0.5, 0.25, 0.02}; five
+/// rollouts per level, each as long as the longest demonstration, from the demonstrations' starts.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DrexConfig {
+    /// Side of the grid world the demonstrations were made in.
+    pub grid_size: usize,
+    /// ε-greedy noise levels.
+    pub noise: Vec<f64>,
+    /// Rollouts per noise level.
+    pub rollouts: usize,
+    /// Behaviour-cloning network hidden widths.
+    pub bc_hidden: Vec<usize>,
+    /// Behaviour-cloning Adam steps (full batch) and learning rate.
+    pub bc_steps: usize,
+    /// Behaviour-cloning learning rate.
+    pub bc_learning_rate: f64,
+    /// The T-REX stage.
+    pub trex: TrexConfig,
+}
+
+impl Default for DrexConfig {
+    fn default() -> Self {
+        Self {
+            grid_size: 10,
+            noise: vec![1.0, 0.75, 0.5, 0.25, 0.02],
+            rollouts: 5,
+            bc_hidden: vec![32, 32],
+            bc_steps: 500,
+            bc_learning_rate: 1e-2,
+            trex: TrexConfig::default(),
+        }
+    }
+}
+
+impl DrexConfig {
+    /// Checks ranges.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |m: &str| Err(Error::InvalidConfig(format!("d-rex: {m}")));
+        if self.grid_size < 2 {
+            return bad("grid_size must be at least 2");
+        }
+        if self.noise.len() < 2 || self.noise.iter().any(|e| !(0.0..=1.0).contains(e)) {
+            return bad("need at least two noise levels in [0, 1]");
+        }
+        if self.rollouts == 0 || self.bc_steps == 0 || self.bc_hidden.contains(&0) {
+            return bad("rollouts, bc_steps and bc_hidden widths must be positive");
+        }
+        if !(self.bc_learning_rate > 0.0 && self.bc_learning_rate.is_finite()) {
+            return bad("bc_learning_rate must be positive");
+        }
+        self.trex.validate()
+    }
+
+    /// The ranked rollouts D-REX trains T-REX on, and each one's score (−ε).
+    pub fn rollouts(&self, demos: &Demonstrations, rng: &mut dyn Rng) -> Result<(Demonstrations, Vec<f64>)> {
+        self.validate()?;
+        let world = GridWorld { size: self.grid_size, goal: (0, 0), peak: 1.0, width: 1.0 };
+        let paths = grid_paths(demos, self.grid_size)?;
+        // Behaviour cloning on (state, move) pairs; a step that stays put (a wall) has no move.
+        let mut xs = Vec::new();
+        let mut ys = Vec::new();
+        for p in &paths {
+            for w in p.windows(2) {
+                if let Some(m) = move_between(w[0], w[1]) {
+                    xs.push([w[0].0 as f64, w[0].1 as f64]);
+                    ys.push(GridAction::ALL.iter().position(|&a| a == m).unwrap_or(0));
+                }
+            }
+        }
+        if xs.is_empty() {
+            return Err(Error::InvalidData("d-rex: the demonstrations contain no moves to clone".into()));
+        }
+        let x = Array2::from_shape_fn((xs.len(), 2), |(i, k)| xs[i][k]);
+        let norm = Standardizer::fit(&x);
+        let xn = norm.apply(x.view());
+        let mut sizes = vec![2];
+        sizes.extend(&self.bc_hidden);
+        sizes.push(GridAction::ALL.len());
+        let mut net = Mlp::new(&sizes, rng);
+        let mut opt = MlpAdam::new(&net, self.bc_learning_rate, 0.0);
+        for _ in 0..self.bc_steps {
+            let (logits, cache) = net.forward(xn.view());
+            let mut d = softmax_rows(&logits);
+            for (i, &y) in ys.iter().enumerate() {
+                d[(i, y)] -= 1.0;
+            }
+            d /= ys.len() as f64;
+            let g = net.backward(&cache, &d);
+            opt.step(&mut net, &g);
+        }
+        let greedy = |c: Cell| -> GridAction {
+            let q = norm.apply(ndarray::array![[c.0 as f64, c.1 as f64]].view());
+            let out = net.predict(q.view());
+            let best = (0..GridAction::ALL.len()).fold(0, |b, a| if out[(0, a)] > out[(0, b)] { a } else { b });
+            GridAction::ALL[best]
+        };
+        let len = paths.iter().map(Vec::len).max().unwrap_or(2).max(2);
+        let mut trajs = Vec::new();
+        let mut scores = Vec::new();
+        for &eps in &self.noise {
+            for k in 0..self.rollouts {
+                let mut c = paths[k % paths.len()][0];
+                let mut cells = vec![c];
+                while cells.len() < len {
+                    let a = if rng.random_bool(eps) {
+                        GridAction::ALL[rng.random_range(0..GridAction::ALL.len())]
+                    } else {
+                        greedy(c)
+                    };
+                    c = world.step(c, a);
+                    cells.push(c);
+                }
+                trajs.push(Trajectory::from_states(GridWorld::observe_all(&cells))?);
+                scores.push(-eps);
+            }
+        }
+        Ok((Demonstrations::new(trajs)?, scores))
+    }
+}
+
+impl RewardLearner for DrexConfig {
+    type Model = Trex;
+
+    fn fit(&self, demos: &Demonstrations, rng: &mut dyn Rng) -> Result<Trex> {
+        let (rollouts, scores) = self.rollouts(demos, rng)?;
+        self.trex.fit_ranked(&rollouts, &scores, rng)
+    }
+}
+
+fn softmax_rows(z: &Array2<f64>) -> Array2<f64> {
+    let mut out = z.clone();
+    for mut row in out.rows_mut() {
+        let m = row.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        row.mapv_inplace(|v| (v - m).exp());
+        let s = row.sum();
+        row.mapv_inplace(|v| v / s);
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ptrank_core::{RewardModel, rng_from_seed};
+
+    #[test]
+    fn recovers_the_goal_from_optimal_demonstrations() {
+        let world = GridWorld { size: 8, goal: (5, 2), peak: 1.0, width: 1.5 };
+        let mut rng = rng_from_seed(5);
+        let trajs = [(0, 0), (7, 7), (0, 7), (7, 0), (1, 4)]
+            .iter()
+            .map(|&s| {
+                let p = ptrank_policy::optimal_demonstration(&world, s, &mut rng);
+                Trajectory::from_states(GridWorld::observe_all(&p)).unwrap()
+            })
+            .collect();
+        let demos = Demonstrations::new(trajs).unwrap();
+        let cfg = DrexConfig { grid_size: 8, ..DrexConfig::default() };
+        let (rollouts, scores) = cfg.rollouts(&demos, &mut rng).unwrap();
+        assert_eq!(rollouts.len(), 25);
+        assert_eq!(scores.len(), 25);
+        let model = cfg.fit(&demos, &mut rng).unwrap();
+        let cells = world.cells();
+        let r = model.reward_batch(GridWorld::observe_all(&cells).view()).unwrap();
+        let r_goal = r[ptrank_policy::grid_index(&world, world.goal)];
+        let far = r[ptrank_policy::grid_index(&world, (0, 7))];
+        assert!(r_goal > far, "goal {r_goal} vs far corner {far}");
+    }
+}

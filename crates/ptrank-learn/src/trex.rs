@@ -1,0 +1,281 @@
+//! T-REX (Brown et al. 2019, "Extrapolating beyond suboptimal demonstrations via inverse
+//! reinforcement learning from observations"): a reward network trained with the
+//! Bradley–Terry loss over the predicted returns of partial trajectories from ranked
+//! demonstrations,
+//! `−log exp R(τ_j) / (exp R(τ_i) + exp R(τ_j))` for snippet `τ_j` of the better demonstration,
+//! with `R(τ) = Σ_{s∈τ} r(s)`.
+//!
+//! Snippets follow the paper: a random length, both snippets the same length, and the better
+//! demonstration's snippet starting no earlier (in relative time) than the worse one's. When no
+//! ranking is given ([`RewardLearner::fit`]) demonstrations are ranked by length, shorter better —
+//! the heuristic the PTR paper uses for T-REX in the grid world.
+//!
+//! Because the reward depends on the state only, every training step evaluates the network once
+//! on the distinct states of the data and sums by index: the same loss and gradient as running it
+//! on every snippet, at a fraction of the cost when states repeat (grid worlds).
+
+use ndarray::{Array1, Array2, ArrayView2};
+use ptrank_core::{Demonstrations, Error, Result, RewardLearner, RewardModel};
+use rand::{Rng, RngExt};
+use serde::{Deserialize, Serialize};
+
+use crate::mlp::{Mlp, MlpAdam};
+
+/// T-REX settings.
+///
+/// The network and optimiser follow the PTR paper's Table 5 for its T-REX comparisons (two
+/// hidden layers of 32, AdamW at 1e-4, batch 64); the snippet pairs, their lengths and the
+/// number of steps are ours, sized for short grid-world demonstrations.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrexConfig {
+    /// Hidden layer widths.
+    pub hidden: Vec<usize>,
+    /// AdamW learning rate.
+    pub learning_rate: f64,
+    /// AdamW decoupled weight decay.
+    pub weight_decay: f64,
+    /// Snippet pairs drawn for training.
+    pub pairs: usize,
+    /// Shortest snippet (frames).
+    pub snippet_min: usize,
+    /// Longest snippet (frames); each pair is capped by its shorter demonstration.
+    pub snippet_max: usize,
+    /// Pairs per gradient step.
+    pub batch: usize,
+    /// Passes over the pairs.
+    pub epochs: usize,
+}
+
+impl Default for TrexConfig {
+    fn default() -> Self {
+        Self {
+            hidden: vec![32, 32],
+            learning_rate: 1e-4,
+            weight_decay: 0.01,
+            pairs: 2000,
+            snippet_min: 1,
+            snippet_max: 50,
+            batch: 64,
+            epochs: 100,
+        }
+    }
+}
+
+impl TrexConfig {
+    /// Checks ranges.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |m: &str| Err(Error::InvalidConfig(format!("t-rex: {m}")));
+        if self.hidden.contains(&0) {
+            return bad("hidden widths must be positive");
+        }
+        if !(self.learning_rate > 0.0 && self.learning_rate.is_finite()) {
+            return bad("learning_rate must be positive");
+        }
+        if self.weight_decay.is_nan() || self.weight_decay < 0.0 {
+            return bad("weight_decay must be non-negative");
+        }
+        if self.pairs == 0 || self.batch == 0 || self.epochs == 0 {
+            return bad("pairs, batch and epochs must be at least 1");
+        }
+        if self.snippet_min == 0 || self.snippet_max < self.snippet_min {
+            return bad("need 1 ≤ snippet_min ≤ snippet_max");
+        }
+        Ok(())
+    }
+
+    /// Fits on demonstrations with a score each (higher is better); demonstrations of equal
+    /// score are never paired.
+    pub fn fit_ranked(&self, demos: &Demonstrations, scores: &[f64], rng: &mut dyn Rng) -> Result<Trex> {
+        self.validate()?;
+        if scores.len() != demos.len() {
+            return Err(Error::InvalidData(format!("{} scores for {} demonstrations", scores.len(), demos.len())));
+        }
+        if scores.iter().any(|s| !s.is_finite()) {
+            return Err(Error::InvalidData("a demonstration score is not finite".into()));
+        }
+        let ranked: Vec<(usize, usize)> = (0..demos.len())
+            .flat_map(|i| (0..demos.len()).map(move |j| (i, j)))
+            .filter(|&(i, j)| scores[j] > scores[i])
+            .collect();
+        if ranked.is_empty() {
+            return Err(Error::InvalidData(
+                "t-rex needs demonstrations of different rank (all scores are equal)".into(),
+            ));
+        }
+        let x = demos.stacked_obs().mapv(f64::from);
+        let (first, index) = ptrank_gp::ptr::merge_duplicates(x.view());
+        let unique = Array2::from_shape_fn((first.len(), x.ncols()), |(u, k)| x[[first[u], k]]);
+        let norm = Standardizer::fit(&unique);
+        let xu = norm.apply(unique.view());
+        let offsets: Vec<usize> = (0..demos.len()).map(|d| demos.global_index(d, 0)).collect();
+        // Snippet pairs as lists of unique-state indices: (worse, better).
+        let mut pairs: Vec<(Vec<usize>, Vec<usize>)> = Vec::with_capacity(self.pairs);
+        for _ in 0..self.pairs {
+            let (i, j) = ranked[rng.random_range(0..ranked.len())];
+            let (ti, tj) = (demos.trajectories()[i].len(), demos.trajectories()[j].len());
+            let cap = ti.min(tj).min(self.snippet_max);
+            let len = rng.random_range(self.snippet_min.min(cap)..=cap);
+            let si = rng.random_range(0..=ti - len);
+            // The better snippet starts no earlier in relative time than the worse one.
+            let rel = si as f64 / ti as f64;
+            let lo = ((rel * tj as f64).ceil() as usize).min(tj - len);
+            let sj = rng.random_range(lo..=tj - len);
+            let idx = |d: usize, s: usize| (s..s + len).map(|t| index[offsets[d] + t]).collect();
+            pairs.push((idx(i, si), idx(j, sj)));
+        }
+        let mut sizes = vec![x.ncols()];
+        sizes.extend(&self.hidden);
+        sizes.push(1);
+        let mut net = Mlp::new(&sizes, rng);
+        let mut opt = MlpAdam::new(&net, self.learning_rate, self.weight_decay);
+        let mut order: Vec<usize> = (0..pairs.len()).collect();
+        let mut last_loss = f64::NAN;
+        for _ in 0..self.epochs {
+            shuffle(&mut order, rng);
+            let mut epoch_loss = 0.0;
+            for chunk in order.chunks(self.batch) {
+                let (out, cache) = net.forward(xu.view());
+                let r = out.column(0);
+                let mut d_r = Array2::<f64>::zeros((xu.nrows(), 1));
+                for &p in chunk {
+                    let (worse, better) = &pairs[p];
+                    let rw: f64 = worse.iter().map(|&u| r[u]).sum();
+                    let rb: f64 = better.iter().map(|&u| r[u]).sum();
+                    // loss = −log σ(rb − rw) = softplus(rw − rb).
+                    let z = rw - rb;
+                    epoch_loss += softplus(z);
+                    let g = sigmoid(z) / chunk.len() as f64;
+                    for &u in worse {
+                        d_r[(u, 0)] += g;
+                    }
+                    for &u in better {
+                        d_r[(u, 0)] -= g;
+                    }
+                }
+                let grads = net.backward(&cache, &d_r);
+                opt.step(&mut net, &grads);
+            }
+            last_loss = epoch_loss / pairs.len() as f64;
+        }
+        if !last_loss.is_finite() {
+            return Err(Error::Numerical("t-rex: the training loss became non-finite".into()));
+        }
+        Ok(Trex { net, norm, final_loss: last_loss, obs_shape: demos.obs_shape().to_vec() })
+    }
+}
+
+impl RewardLearner for TrexConfig {
+    type Model = Trex;
+
+    /// Ranks demonstrations by length, shorter better.
+    fn fit(&self, demos: &Demonstrations, rng: &mut dyn Rng) -> Result<Trex> {
+        let scores: Vec<f64> = (0..demos.len()).map(|d| -(demos.trajectories()[d].len() as f64)).collect();
+        self.fit_ranked(demos, &scores, rng)
+    }
+}
+
+/// A fitted T-REX reward network.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Trex {
+    /// The reward network (standardised input, one output).
+    pub net: Mlp,
+    /// Input standardisation fitted on the training states.
+    pub norm: Standardizer,
+    /// Mean Bradley–Terry loss of the last epoch.
+    pub final_loss: f64,
+    obs_shape: Vec<usize>,
+}
+
+impl Trex {
+    /// Shape of one observation.
+    pub fn obs_shape(&self) -> &[usize] {
+        &self.obs_shape
+    }
+}
+
+impl RewardModel for Trex {
+    fn reward_batch(&self, x: ArrayView2<'_, f32>) -> Result<Array1<f64>> {
+        if x.ncols() != self.net.input_dim() {
+            return Err(Error::InvalidData(format!(
+                "observations have {} values, the model expects {}",
+                x.ncols(),
+                self.net.input_dim()
+            )));
+        }
+        let x = self.norm.apply(x.mapv(f64::from).view());
+        Ok(self.net.predict(x.view()).column(0).to_owned())
+    }
+}
+
+/// Per-column standardisation `(x − mean) / sd` (columns with no spread keep sd 1).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Standardizer {
+    /// Column means.
+    pub mean: Array1<f64>,
+    /// Column standard deviations.
+    pub sd: Array1<f64>,
+}
+
+impl Standardizer {
+    /// Fits on the rows of `x`.
+    pub fn fit(x: &Array2<f64>) -> Self {
+        let n = x.nrows().max(1) as f64;
+        let mean = x.sum_axis(ndarray::Axis(0)) / n;
+        let sd = Array1::from_shape_fn(x.ncols(), |j| {
+            let v = x.column(j).iter().map(|v| (v - mean[j]).powi(2)).sum::<f64>() / n;
+            if v > 1e-12 { v.sqrt() } else { 1.0 }
+        });
+        Self { mean, sd }
+    }
+
+    /// Standardises the rows of `x`.
+    pub fn apply(&self, x: ArrayView2<'_, f64>) -> Array2<f64> {
+        (&x - &self.mean) / &self.sd
+    }
+}
+
+fn shuffle(v: &mut [usize], rng: &mut dyn Rng) {
+    for i in (1..v.len()).rev() {
+        let j = rng.random_range(0..=i);
+        v.swap(i, j);
+    }
+}
+
+fn softplus(z: f64) -> f64 {
+    if z > 0.0 { z + (-z).exp().ln_1p() } else { z.exp().ln_1p() }
+}
+
+fn sigmoid(z: f64) -> f64 {
+    if z >= 0.0 { 1.0 / (1.0 + (-z).exp()) } else { z.exp() / (1.0 + z.exp()) }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ndarray::Array2;
+    use ptrank_core::{Trajectory, metrics::spearman_rho, rng_from_seed};
+
+    #[test]
+    fn better_ranked_states_get_higher_reward() {
+        // Three demonstrations along a line: the better ones sit further right.
+        let demo = |offset: f32| {
+            Trajectory::from_states(Array2::from_shape_fn((6, 1), |(t, _)| offset + t as f32 * 0.1)).unwrap()
+        };
+        let demos = Demonstrations::new(vec![demo(0.0), demo(1.0), demo(2.0)]).unwrap();
+        let cfg = TrexConfig { epochs: 60, learning_rate: 1e-3, ..TrexConfig::default() };
+        let model = cfg.fit_ranked(&demos, &[0.0, 1.0, 2.0], &mut rng_from_seed(1)).unwrap();
+        let x = Array2::from_shape_fn((5, 1), |(i, _)| i as f32 * 0.6);
+        let r = model.reward_batch(x.view()).unwrap();
+        let rho = spearman_rho(r.as_slice().unwrap(), &[0.0, 1.0, 2.0, 3.0, 4.0]).unwrap();
+        assert!(rho > 0.99, "rewards {r}");
+        assert!(model.final_loss < 0.3, "loss {}", model.final_loss);
+    }
+
+    #[test]
+    fn equal_ranks_are_refused() {
+        let t = Trajectory::from_states(Array2::from_shape_fn((3, 1), |(t, _)| t as f32)).unwrap();
+        let demos = Demonstrations::new(vec![t.clone(), t]).unwrap();
+        assert!(TrexConfig::default().fit(&demos, &mut rng_from_seed(0)).is_err());
+    }
+}
