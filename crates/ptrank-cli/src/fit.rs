@@ -7,8 +7,9 @@ use anyhow::{Context, Result, bail};
 use clap::{Args, ValueEnum};
 use ptrank_core::io::{ReadOptions, read_demonstrations};
 use ptrank_core::{Comparisons, rng_from_seed};
+use ptrank_learn::baseline_files::{D_REX, T_REX};
 use ptrank_learn::gp_ptr::DENSE_STATE_LIMIT;
-use ptrank_learn::{GpPtrConfig, SavedModel};
+use ptrank_learn::{DrexConfig, GpLtrConfig, GpMeIrlConfig, GpPtrConfig, RewardLearner, SavedModel, TrexConfig};
 
 use crate::progress::BarObserver;
 
@@ -17,6 +18,14 @@ use crate::progress::BarObserver;
 pub enum Learner {
     /// Probabilistic temporal ranking with a Gaussian-process reward, fitted by ADVI.
     GpPtr,
+    /// Baseline: GP regression of the reward to normalised time t/(T−1).
+    GpLtr,
+    /// Baseline: maximum-entropy IRL with a GP reward (grid-world states; see --grid-size).
+    GpMeIrl,
+    /// Baseline: T-REX, demonstrations ranked by length (shorter better).
+    TRex,
+    /// Baseline: D-REX, noise-injected behaviour-cloning rollouts in the grid world (see --grid-size).
+    DRex,
 }
 
 /// Fit a reward model to demonstrations.
@@ -38,9 +47,13 @@ pub struct FitArgs {
     /// Seed of every random draw.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// A TOML file with any learner settings (`[pairs]`, `[priors]`, `[advi]`).
+    /// A TOML file with the learner's settings (gp-ptr: `[pairs]`, `[priors]`, `[advi]`; the
+    /// baselines: the fields of their `config.toml`).
     #[arg(long)]
     pub config: Option<PathBuf>,
+    /// Side of the grid world the demonstrations were made in (gp-me-irl and d-rex need the MDP).
+    #[arg(long)]
+    pub grid_size: Option<usize>,
     /// Most ADVI iterations (overrides the config).
     #[arg(long)]
     pub iterations: Option<usize>,
@@ -68,6 +81,9 @@ pub fn read_toml<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T> {
 
 /// Runs `ptrank fit`.
 pub fn run(args: &FitArgs) -> Result<()> {
+    if args.learner != Learner::GpPtr {
+        return run_baseline(args);
+    }
     let mut config = match &args.config {
         Some(p) => read_config(p)?,
         None => GpPtrConfig::default(),
@@ -86,21 +102,17 @@ pub fn run(args: &FitArgs) -> Result<()> {
     let mut rng = rng_from_seed(args.seed);
     let mut bar = BarObserver::new("ADVI", config.advi.max_iterations);
     let start = Instant::now();
-    let model = match args.learner {
-        Learner::GpPtr => {
-            let comparisons = match &args.comparisons {
-                Some(path) => Comparisons::read_csv(path, &demos)?,
-                None => config.pairs.sample(&demos, &mut rng)?,
-            };
-            let frames = demos.total_frames();
-            if frames > DENSE_STATE_LIMIT {
-                eprintln!(
-                    "note: {frames} frames; dense GP-PTR costs O(N³) per step above ~{DENSE_STATE_LIMIT} unique states (an inducing-point variant is planned)"
-                );
-            }
-            config.fit_comparisons(&demos, &comparisons, &mut rng, &mut bar)?
-        }
+    let comparisons = match &args.comparisons {
+        Some(path) => Comparisons::read_csv(path, &demos)?,
+        None => config.pairs.sample(&demos, &mut rng)?,
     };
+    let frames = demos.total_frames();
+    if frames > DENSE_STATE_LIMIT {
+        eprintln!(
+            "note: {frames} frames; dense GP-PTR costs O(N³) per step above ~{DENSE_STATE_LIMIT} unique states (an inducing-point variant is planned)"
+        );
+    }
+    let model = config.fit_comparisons(&demos, &comparisons, &mut rng, &mut bar)?;
     let r = model.report();
     let toml_text = toml::to_string(model.config()).context("cannot serialise the resolved config")?;
     SavedModel::GpPtr(model.clone()).save_with(&args.out, Some(args.seed), &[("config.toml", toml_text)])?;
@@ -114,6 +126,61 @@ pub fn run(args: &FitArgs) -> Result<()> {
         if r.converged { "converged" } else { "iteration cap" },
         r.final_elbo,
         r.lengthscale,
+        start.elapsed().as_secs_f64()
+    );
+    println!("model written to {}", args.out.display());
+    Ok(())
+}
+
+/// The learner's config: from `--config`, or its defaults.
+fn baseline_config<T: serde::de::DeserializeOwned + Default>(args: &FitArgs) -> Result<T> {
+    match &args.config {
+        Some(p) => read_toml(p),
+        None => Ok(T::default()),
+    }
+}
+
+fn run_baseline(args: &FitArgs) -> Result<()> {
+    if args.comparisons.is_some() || args.pairs.is_some() || args.iterations.is_some() {
+        bail!("--comparisons, --pairs and --iterations apply to gp-ptr only; baselines take --config");
+    }
+    let demos = read_demonstrations(&args.demos, &ReadOptions { keep_color: args.color })?;
+    let mut rng = rng_from_seed(args.seed);
+    let start = Instant::now();
+    let shape = demos.obs_shape().to_vec();
+    let (model, toml_text) = match args.learner {
+        Learner::GpLtr => {
+            let c: GpLtrConfig = baseline_config(args)?;
+            (SavedModel::GpLtr(c.fit(&demos, &mut rng)?, shape), toml::to_string(&c)?)
+        }
+        Learner::GpMeIrl => {
+            let mut c: GpMeIrlConfig = baseline_config(args)?;
+            if let Some(g) = args.grid_size {
+                c.grid_size = g;
+            }
+            (SavedModel::GpMeIrl(c.fit(&demos, &mut rng)?, c.clone(), shape), toml::to_string(&c)?)
+        }
+        Learner::TRex => {
+            let c: TrexConfig = baseline_config(args)?;
+            let json = serde_json::to_value(&c)?;
+            (SavedModel::Trex(c.fit(&demos, &mut rng)?, T_REX, json), toml::to_string(&c)?)
+        }
+        Learner::DRex => {
+            let mut c: DrexConfig = baseline_config(args)?;
+            if let Some(g) = args.grid_size {
+                c.grid_size = g;
+            }
+            let json = serde_json::to_value(&c)?;
+            (SavedModel::Trex(c.fit(&demos, &mut rng)?, D_REX, json), toml::to_string(&c)?)
+        }
+        Learner::GpPtr => unreachable!("handled by run"),
+    };
+    model.save_with(&args.out, Some(args.seed), &[("config.toml", toml_text)])?;
+    println!(
+        "fitted {} on {} demonstrations ({} frames) in {:.2}s",
+        model.learner(),
+        demos.len(),
+        demos.total_frames(),
         start.elapsed().as_secs_f64()
     );
     println!("model written to {}", args.out.display());

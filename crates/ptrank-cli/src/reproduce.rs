@@ -7,8 +7,8 @@ use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 use ptrank_experiments::gridworld::{
-    Demonstrator, EnvOutcome, GridStudy, Method, ResultRow, SweepBy, read_results, rows, summary, sweep_curves,
-    sweep_table, write_results,
+    DemoRow, Demonstrator, EnvOutcome, GridStudy, Method, ResultRow, SweepBy, demo_rows, read_demo_rows, read_results,
+    rows, summary, sweep_curves, sweep_table, write_csv, write_results,
 };
 use ptrank_experiments::plot::{Panel, Series, grid_panels, line_plot};
 
@@ -188,6 +188,8 @@ fn run_gridworld(args: &GridworldArgs) -> Result<()> {
     let out = &args.study.out;
     let rows = rows(&outcomes);
     write_results(&out.join("results.csv"), &rows)?;
+    let demos = demo_rows(&outcomes);
+    write_csv(&out.join("demos.csv"), &demos)?;
     write_text(&out.join("config.toml"), &config_text(&study, args.study.seed)?)?;
     write_failures(out, &outcomes)?;
     let header = format!(
@@ -197,7 +199,7 @@ fn run_gridworld(args: &GridworldArgs) -> Result<()> {
         shard.0,
         shard.1
     );
-    let md = summary(&rows, study.demonstrator, &header);
+    let md = summary(&rows, &demos, study.demonstrator, &header);
     write_text(&out.join("summary.md"), &md)?;
     for o in outcomes.iter().take(3) {
         reward_maps(&out.join(format!("reward_maps_env{}.png", o.env)), o)?;
@@ -253,14 +255,7 @@ fn run_sweep(args: &SweepArgs) -> Result<()> {
     let rows = study.sweep(&by, args.study.seed, &|| pb.inc(1))?;
     pb.finish_and_clear();
     let secs = start.elapsed().as_secs_f64();
-    let path = out.join("sweep.csv");
-    ptrank_core::io::write_file_atomically(&path, |w| {
-        let mut wr = csv::Writer::from_writer(w);
-        for r in &rows {
-            wr.serialize(r).map_err(|e| ptrank_core::Error::format(&path, e.to_string()))?;
-        }
-        wr.flush().map_err(|e| ptrank_core::Error::io(&path, e))
-    })?;
+    write_csv(&out.join("sweep.csv"), &rows)?;
     let (x_name, title) = match args.by {
         SweepArg::Length => ("mean demonstration length (frames)", "Return vs demonstration length"),
         SweepArg::Count => ("demonstrations", "Return vs number of demonstrations"),
@@ -288,6 +283,7 @@ fn run_sweep(args: &SweepArgs) -> Result<()> {
 
 fn run_merge(args: &MergeArgs) -> Result<()> {
     let mut all: Vec<ResultRow> = Vec::new();
+    let mut demos: Vec<DemoRow> = Vec::new();
     let mut config: Option<(PathBuf, String)> = None;
     for d in &args.dirs {
         let cfg_path = d.join("config.toml");
@@ -301,6 +297,9 @@ fn run_merge(args: &MergeArgs) -> Result<()> {
             _ => {}
         }
         all.extend(read_results(&d.join("results.csv"))?);
+        if d.join("demos.csv").exists() {
+            demos.extend(read_demo_rows(&d.join("demos.csv"))?);
+        }
     }
     let Some((cfg_path, cfg_text)) = config else { bail!("no folders to merge") };
     let study: GridStudy = toml::from_str(cfg_text.lines().skip(1).collect::<Vec<_>>().join("\n").as_str())
@@ -317,10 +316,12 @@ fn run_merge(args: &MergeArgs) -> Result<()> {
     }
     std::fs::create_dir_all(&args.out).with_context(|| format!("{}: cannot create", args.out.display()))?;
     write_results(&args.out.join("results.csv"), &all)?;
+    demos.sort_by_key(|d| (d.env, d.demo));
+    write_csv(&args.out.join("demos.csv"), &demos)?;
     write_text(&args.out.join("config.toml"), &cfg_text)?;
     let header =
         format!("# Grid world, {} demonstrations (merged from {} shards)", study.demonstrator.name(), args.dirs.len());
-    let md = summary(&all, study.demonstrator, &header);
+    let md = summary(&all, &demos, study.demonstrator, &header);
     write_text(&args.out.join("summary.md"), &md)?;
     println!("{md}");
     Ok(())

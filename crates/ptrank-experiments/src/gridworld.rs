@@ -162,6 +162,37 @@ impl Default for GridStudy {
     }
 }
 
+/// One row of `demos.csv`: how much a demonstration's true reward rises with time.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DemoRow {
+    /// Environment index.
+    pub env: usize,
+    /// Demonstration index.
+    pub demo: usize,
+    /// Frames.
+    pub length: usize,
+    /// Distinct cells visited.
+    pub distinct_cells: usize,
+    /// Kendall τ-b between frame index and true reward (1: reward only rises; NaN-free, 0 when
+    /// undefined).
+    pub kendall_tau: f64,
+}
+
+/// The `demos.csv` rows of outcomes.
+pub fn demo_rows(outcomes: &[EnvOutcome]) -> Vec<DemoRow> {
+    let mut rows = Vec::new();
+    for o in outcomes {
+        for (d, p) in o.demos.iter().enumerate() {
+            let t: Vec<f64> = (0..p.len()).map(|i| i as f64).collect();
+            let r: Vec<f64> = p.iter().map(|&c| o.world.reward(c)).collect();
+            let tau = ptrank_core::metrics::kendall_tau_b(&t, &r).unwrap_or(0.0);
+            let distinct = p.iter().collect::<std::collections::BTreeSet<_>>().len();
+            rows.push(DemoRow { env: o.env, demo: d, length: p.len(), distinct_cells: distinct, kendall_tau: tau });
+        }
+    }
+    rows
+}
+
 /// One row of `results.csv`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ResultRow {
@@ -383,8 +414,8 @@ pub fn rows(outcomes: &[EnvOutcome]) -> Vec<ResultRow> {
     rows
 }
 
-/// Writes `results.csv` atomically.
-pub fn write_results(path: &Path, rows: &[ResultRow]) -> Result<()> {
+/// Writes rows of any serialisable type as CSV, atomically.
+pub fn write_csv<T: Serialize>(path: &Path, rows: &[T]) -> Result<()> {
     ptrank_core::io::write_file_atomically(path, |w| {
         let mut wr = csv::Writer::from_writer(w);
         for r in rows {
@@ -393,6 +424,20 @@ pub fn write_results(path: &Path, rows: &[ResultRow]) -> Result<()> {
         wr.flush().map_err(|e| ptrank_core::Error::io(path, e))
     })?;
     Ok(())
+}
+
+/// Writes `results.csv` atomically.
+pub fn write_results(path: &Path, rows: &[ResultRow]) -> Result<()> {
+    write_csv(path, rows)
+}
+
+/// Reads a `demos.csv`.
+pub fn read_demo_rows(path: &Path) -> Result<Vec<DemoRow>> {
+    let mut rd = csv::Reader::from_path(path).with_context(|| format!("{}: cannot read", path.display()))?;
+    rd.deserialize::<DemoRow>()
+        .enumerate()
+        .map(|(k, r)| r.with_context(|| format!("{}: row {}", path.display(), k + 2)))
+        .collect()
 }
 
 /// Reads a `results.csv`, checking every row.
@@ -425,7 +470,7 @@ pub fn mean_std(v: &[f64]) -> (f64, f64) {
 /// The Markdown summary: mean ± std of total return per method over every environment and
 /// trial, the normalised return `(method − random) / (oracle − random)` of the means, and the
 /// paper's numbers beside ours.
-pub fn summary(rows: &[ResultRow], demonstrator: Demonstrator, header: &str) -> String {
+pub fn summary(rows: &[ResultRow], demos: &[DemoRow], demonstrator: Demonstrator, header: &str) -> String {
     let mut by: BTreeMap<Method, Vec<f64>> = BTreeMap::new();
     let mut envs = std::collections::BTreeSet::new();
     for r in rows {
@@ -443,6 +488,18 @@ pub fn summary(rows: &[ResultRow], demonstrator: Demonstrator, header: &str) -> 
         envs.len(),
         by.values().map(Vec::len).max().unwrap_or(0)
     ));
+    if !demos.is_empty() {
+        let len: Vec<f64> = demos.iter().map(|d| d.length as f64).collect();
+        let cells: Vec<f64> = demos.iter().map(|d| d.distinct_cells as f64).collect();
+        let tau: Vec<f64> = demos.iter().map(|d| d.kendall_tau).collect();
+        s.push_str(&format!(
+            "Demonstrations: {:.1} frames and {:.1} distinct cells on average; Kendall τ between time and true reward along a demonstration {:.2} ± {:.2} (1 would make time-order ranking exact).\n\n",
+            mean_std(&len).0,
+            mean_std(&cells).0,
+            mean_std(&tau).0,
+            mean_std(&tau).1
+        ));
+    }
     s.push_str("| method | total return (mean ± std) | normalised | paper |\n|---|---|---|---|\n");
     for (m, v) in &by {
         let (mean, std) = mean_std(v);
@@ -620,7 +677,8 @@ mod tests {
                 }
             }
         }
-        let md = summary(&r, Demonstrator::Exploratory, "# test");
+        let md = summary(&r, &demo_rows(&out), Demonstrator::Exploratory, "# test");
+        assert!(md.contains("Kendall τ between time"));
         for m in Method::ALL {
             assert!(md.contains(&format!("| {} |", m.name())), "{md}");
         }

@@ -24,6 +24,7 @@
 //!
 //! [`RewardLearner::fit`]: ptrank_core::RewardLearner::fit
 
+pub mod baseline_files;
 pub mod drex;
 pub mod encoder;
 pub mod gp_ptr;

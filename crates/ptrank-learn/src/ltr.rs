@@ -35,6 +35,29 @@ impl Default for GpLtrConfig {
 pub struct GpLtr {
     gp: ExactGp,
     dim: usize,
+    config: GpLtrConfig,
+    /// Distinct training states and their mean normalised times (saved; loading refits the
+    /// deterministic GP on them).
+    states: ndarray::Array2<f64>,
+    targets: Array1<f64>,
+}
+
+impl GpLtr {
+    /// The configuration it was fitted with.
+    pub fn config(&self) -> &GpLtrConfig {
+        &self.config
+    }
+
+    /// The distinct training states and their targets.
+    pub fn training(&self) -> (&ndarray::Array2<f64>, &Array1<f64>) {
+        (&self.states, &self.targets)
+    }
+
+    /// Refits on saved training data (the fit is deterministic, so predictions match).
+    pub fn from_training(config: GpLtrConfig, states: ndarray::Array2<f64>, targets: Array1<f64>) -> Result<Self> {
+        let gp = config.gp.fit(states.view(), targets.view())?;
+        Ok(GpLtr { gp, dim: states.ncols(), config, states, targets })
+    }
 }
 
 impl RewardLearner for GpLtrConfig {
@@ -57,8 +80,7 @@ impl RewardLearner for GpLtrConfig {
         }
         let ux = ndarray::Array2::from_shape_fn((unique.len(), x.ncols()), |(i, k)| x[[unique[i], k]]);
         let uy: Array1<f64> = sums.iter().zip(&counts).map(|(s, c)| s / *c as f64).collect();
-        let gp = self.gp.fit(ux.view(), uy.view())?;
-        Ok(GpLtr { gp, dim: demos.obs_dim() })
+        GpLtr::from_training(self.clone(), ux, uy)
     }
 }
 

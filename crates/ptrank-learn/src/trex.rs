@@ -188,6 +188,11 @@ pub struct Trex {
 }
 
 impl Trex {
+    /// A model from its parts (as loaded from a model folder).
+    pub fn from_parts(net: Mlp, norm: Standardizer, final_loss: f64, obs_shape: Vec<usize>) -> Self {
+        Self { net, norm, final_loss, obs_shape }
+    }
+
     /// Shape of one observation.
     pub fn obs_shape(&self) -> &[usize] {
         &self.obs_shape
