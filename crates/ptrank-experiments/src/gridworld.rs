@@ -56,8 +56,10 @@ pub enum Method {
     /// Linear temporal ranking (reward regressed to normalised time).
     GpLtr,
     /// T-REX, demonstrations ranked by length (shorter better).
+    #[serde(rename = "t-rex")]
     Trex,
     /// D-REX, noise-injected behaviour-cloning rollouts ranked by noise.
+    #[serde(rename = "d-rex")]
     Drex,
     /// Value iteration on the true reward.
     Oracle,
@@ -710,6 +712,10 @@ mod tests {
     #[test]
     fn sweeps_give_one_row_per_point_method_and_environment() {
         let mut study = smoke(Demonstrator::Exploratory);
+        // Method names in configs are the names in results.csv.
+        for m in Method::ALL {
+            assert_eq!(serde_json::to_value(m).unwrap(), m.name());
+        }
         study.envs = 2;
         study.methods = vec![Method::GpPtr, Method::Oracle, Method::Random];
         let rows = study.sweep(&SweepBy::Count { counts: vec![1, 3] }, 2, &|| {}).unwrap();

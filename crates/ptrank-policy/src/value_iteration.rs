@@ -399,6 +399,44 @@ mod tests {
         }
     }
 
+    /// Two candidate goals: (0, 2) certain and worth 1, (2, 0) worth 1.2 but very uncertain.
+    struct TwoGoals;
+
+    impl RewardModel for TwoGoals {
+        fn reward_batch(&self, x: ArrayView2<'_, f32>) -> Result<ndarray::Array1<f64>> {
+            Ok(self.reward_moments(x)?.0)
+        }
+    }
+
+    impl UncertainReward for TwoGoals {
+        fn reward_moments(&self, x: ArrayView2<'_, f32>) -> Result<(ndarray::Array1<f64>, ndarray::Array1<f64>)> {
+            let cell = |i: usize| (x[[i, 0]] as usize, x[[i, 1]] as usize);
+            let mean = (0..x.nrows()).map(|i| match cell(i) {
+                (0, 2) => 1.0,
+                (2, 0) => 1.2,
+                _ => 0.0,
+            });
+            let var = (0..x.nrows()).map(|i| if cell(i) == (2, 0) { 1.0 } else { 0.01 });
+            Ok((mean.collect(), var.collect()))
+        }
+    }
+
+    #[test]
+    fn risk_aware_rewards_steer_away_from_or_towards_uncertainty() {
+        let world = corridor_world();
+        let mdp = TabularMdp::grid(&world);
+        let vi = ValueIteration { horizon: Horizon::Finite { steps: 6 } };
+        let end = |kappa: f64| {
+            let r = grid_rewards_risk_aware(&world, &TwoGoals, kappa).unwrap();
+            let path = vi.solve(&mdp, &r).unwrap().rollout(&mdp, grid_index(&world, (0, 0)), 6);
+            world.cells()[*path.last().unwrap()]
+        };
+        assert_eq!(end(0.0), (2, 0), "the mean prefers the larger reward");
+        assert_eq!(end(-1.0), (0, 2), "risk-averse: the certain one");
+        assert_eq!(end(1.0), (2, 0), "risk-seeking: the uncertain one");
+        assert_eq!(grid_rewards(&world, &TwoGoals).unwrap()[grid_index(&world, (2, 0))], 1.2);
+    }
+
     #[test]
     fn bad_rewards_and_horizons_are_refused() {
         let mdp = TabularMdp::grid(&corridor_world());
