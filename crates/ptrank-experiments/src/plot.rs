@@ -29,11 +29,16 @@ pub fn grid_panels(
     paths: &[Vec<(usize, usize)>],
     goal: (usize, usize),
 ) -> Result<()> {
+    write_png(path, |tmp| draw(tmp, size, panels, paths, goal))
+}
+
+/// Draws into a temporary file beside `path`, then renames it over `path` (no half-written
+/// figure is ever left behind).
+fn write_png(path: &Path, draw: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
     ensure_font();
     let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
     let tmp = dir.join(format!(".{}.tmp.png", path.file_name().and_then(|n| n.to_str()).unwrap_or("figure")));
-    let result = draw(&tmp, size, panels, paths, goal);
-    if let Err(e) = result {
+    if let Err(e) = draw(&tmp) {
         let _ = std::fs::remove_file(&tmp);
         return Err(e);
     }
@@ -105,15 +110,7 @@ pub struct Series {
 
 /// Draws lines with markers and a legend (written atomically, like [`grid_panels`]).
 pub fn line_plot(path: &Path, title: &str, x_label: &str, y_label: &str, series: &[Series]) -> Result<()> {
-    ensure_font();
-    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
-    let tmp = dir.join(format!(".{}.tmp.png", path.file_name().and_then(|n| n.to_str()).unwrap_or("figure")));
-    let result = draw_lines(&tmp, title, x_label, y_label, series);
-    if let Err(e) = result {
-        let _ = std::fs::remove_file(&tmp);
-        return Err(e);
-    }
-    std::fs::rename(&tmp, path).with_context(|| format!("{}: cannot write figure", path.display()))
+    write_png(path, |tmp| draw_lines(tmp, title, x_label, y_label, series))
 }
 
 fn draw_lines(file: &Path, title: &str, x_label: &str, y_label: &str, series: &[Series]) -> Result<()> {

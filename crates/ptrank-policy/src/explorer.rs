@@ -79,7 +79,7 @@ impl GpMpcExplorer {
 
 /// One move that shortens the Manhattan distance to `target` (random axis when both do); a
 /// random move when already there.
-fn step_toward(world: &GridWorld, here: Cell, target: Cell, rng: &mut dyn Rng) -> Cell {
+pub(crate) fn step_toward(world: &GridWorld, here: Cell, target: Cell, rng: &mut dyn Rng) -> Cell {
     let mut moves = Vec::with_capacity(2);
     if target.0 > here.0 {
         moves.push(GridAction::Right);

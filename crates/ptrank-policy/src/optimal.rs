@@ -1,7 +1,9 @@
 //! The optimal grid-world demonstrator: it knows the goal and walks a shortest path to it.
 
-use ptrank_envs::{Cell, GridAction, GridWorld};
-use rand::{Rng, RngExt};
+use ptrank_envs::{Cell, GridWorld};
+use rand::Rng;
+
+use crate::explorer::step_toward;
 
 /// Walks a shortest (Manhattan) path from `start` to the goal, choosing at random between the
 /// moves that shorten it (so different demonstrations between the same cells differ); returns
@@ -10,18 +12,7 @@ pub fn optimal_demonstration(world: &GridWorld, start: Cell, rng: &mut dyn Rng) 
     let mut path = vec![start];
     let mut here = start;
     while here != world.goal {
-        let mut moves = Vec::with_capacity(2);
-        if world.goal.0 > here.0 {
-            moves.push(GridAction::Right);
-        } else if world.goal.0 < here.0 {
-            moves.push(GridAction::Left);
-        }
-        if world.goal.1 > here.1 {
-            moves.push(GridAction::Up);
-        } else if world.goal.1 < here.1 {
-            moves.push(GridAction::Down);
-        }
-        here = world.step(here, moves[rng.random_range(0..moves.len())]);
+        here = step_toward(world, here, world.goal, rng);
         path.push(here);
     }
     path
