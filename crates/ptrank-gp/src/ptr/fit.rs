@@ -143,6 +143,11 @@ pub fn fit_ptr(
     for p in [priors.lengthscale, priors.noise] {
         p.validate().map_err(Error::InvalidConfig)?;
     }
+    if !problem.has_distances() {
+        return Err(Error::InvalidInput(
+            "this problem was built without distances (for the inducing-point fit); use PtrProblem::new".into(),
+        ));
+    }
     let elbo = PtrElbo::new(problem, *priors, config.quadrature_nodes);
     let n = problem.n();
     let mut params = initial_params(config.family, n, priors);
@@ -212,14 +217,14 @@ pub fn fit_ptr(
 }
 
 /// Mean and variance of the ELBO estimates of one convergence window.
-struct WindowStats {
+pub(crate) struct WindowStats {
     mean: f64,
     var: f64,
     len: usize,
 }
 
 impl WindowStats {
-    fn of(values: &[f64]) -> Self {
+    pub(crate) fn of(values: &[f64]) -> Self {
         let len = values.len();
         let mean = values.iter().sum::<f64>() / len as f64;
         let var = values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (len.max(2) - 1) as f64;
@@ -233,7 +238,7 @@ impl WindowStats {
     /// the window means jitter by more than 1e-4 of the ELBO long after the optimum is reached
     /// (measured in `docs/PERFORMANCE.md`). Comparing the rise with its own noise stops once
     /// further progress is no longer measurable at this window length.
-    fn flat_after(&self, prev: &Self, tolerance: f64) -> bool {
+    pub(crate) fn flat_after(&self, prev: &Self, tolerance: f64) -> bool {
         let se = (self.var / self.len as f64 + prev.var / prev.len as f64).sqrt();
         self.mean - prev.mean < (tolerance * (self.mean.abs() + 1.0)).max(2.0 * se)
     }

@@ -91,6 +91,12 @@ impl PtrProblem {
     /// `(a, b, g)` between rows (`g` true when row `b` is preferred). Identical rows are merged
     /// into one latent reward.
     pub fn new(states: ArrayView2<'_, f64>, comparisons: &[(usize, usize, bool)]) -> Result<Self> {
+        let mut p = Self::build(states, comparisons)?;
+        p.dist = distances(p.x.view(), p.x.view());
+        Ok(p)
+    }
+
+    fn build(states: ArrayView2<'_, f64>, comparisons: &[(usize, usize, bool)]) -> Result<Self> {
         let n = states.nrows();
         if n == 0 || states.ncols() == 0 {
             return Err(Error::InvalidInput("no states to fit".into()));
@@ -110,8 +116,20 @@ impl PtrProblem {
         if pairs.is_empty() {
             return Err(Error::InvalidInput("no comparisons to fit".into()));
         }
-        let dist = distances(x.view(), x.view());
-        Ok(Self { x, pairs, dist })
+        Ok(Self { x, pairs, dist: Mat::zeros(0, 0) })
+    }
+
+    /// As [`PtrProblem::new`], without the `N × N` distance matrix the dense ELBO needs (for
+    /// the inducing-point fit, whose memory must stay linear in `N`).
+    pub fn without_distances(states: ArrayView2<'_, f64>, comparisons: &[(usize, usize, bool)]) -> Result<Self> {
+        let mut p = Self::build(states, comparisons)?;
+        p.dist = Mat::zeros(0, 0);
+        Ok(p)
+    }
+
+    /// Whether the distance matrix of the dense ELBO is present.
+    pub fn has_distances(&self) -> bool {
+        self.dist.nrows() == self.x.nrows()
     }
 
     /// Number of unique states `N`.
