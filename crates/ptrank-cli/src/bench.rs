@@ -25,6 +25,8 @@ use serde::{Deserialize, Serialize};
 pub enum BenchCommand {
     /// Time and memory of one GP-PTR fit on N synthetic states.
     GpPtr(GpPtrBenchArgs),
+    /// Time and memory of one inducing-point GP-PTR fit on N synthetic latent states.
+    GpPtrSparse(SparseBenchArgs),
     /// Compare a `bench gp-ptr` output folder with a PyMC output folder.
     Compare(CompareArgs),
 }
@@ -56,6 +58,166 @@ pub struct GpPtrBenchArgs {
     /// Output folder.
     #[arg(long)]
     pub out: PathBuf,
+}
+
+/// Arguments of `bench gp-ptr-sparse`.
+#[derive(Debug, Args)]
+pub struct SparseBenchArgs {
+    /// Number of (distinct) states.
+    #[arg(long)]
+    pub n: usize,
+    /// Latent dimension.
+    #[arg(long, default_value_t = 16)]
+    pub dim: usize,
+    /// Inducing points M.
+    #[arg(long, default_value_t = 256)]
+    pub inducing: usize,
+    /// Comparisons per step B.
+    #[arg(long, default_value_t = 256)]
+    pub batch: usize,
+    /// Comparisons per state.
+    #[arg(long, default_value_t = 5)]
+    pub pairs_per_state: usize,
+    /// Demonstrations the states are split into.
+    #[arg(long, default_value_t = 10)]
+    pub demos: usize,
+    /// Most optimisation steps.
+    #[arg(long)]
+    pub max_iterations: Option<usize>,
+    /// Also fit dense GP-PTR on the same comparisons and report the agreement (N ≤ 2000).
+    #[arg(long)]
+    pub compare_dense: bool,
+    /// Seed of data, comparisons and fit.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Output folder (timing.json).
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+/// Synthetic exploratory demonstrations in `dim` dimensions: a random walk, then an approach
+/// to the goal `(1, …, 1)/√dim`, then small motions around it. Truth: minus the distance to it.
+pub fn synthetic_latent(
+    total: usize,
+    demos: usize,
+    dim: usize,
+    rng: &mut dyn Rng,
+) -> Result<(Demonstrations, Vec<f64>)> {
+    if demos == 0 || total < 2 * demos || dim == 0 {
+        bail!("need at least 2 frames per demonstration and one dimension");
+    }
+    let goal = 1.0 / (dim as f64).sqrt();
+    let step = 0.3 / (dim as f64).sqrt() * 2f64.sqrt();
+    let mut trajs = Vec::with_capacity(demos);
+    let mut truth = Vec::with_capacity(total);
+    for d in 0..demos {
+        let len = total / demos + usize::from(d < total % demos);
+        let approach = (len / 4).max(1);
+        let settle = (len / 8).max(1).min(len - approach);
+        let wander = len - approach - settle;
+        let mut p: Vec<f64> =
+            (0..dim).map(|_| rng.random_range(-2.0..2.0) / (dim as f64).sqrt() * 2f64.sqrt()).collect();
+        let mut rows: Vec<Vec<f64>> = Vec::with_capacity(len);
+        for _ in 0..wander {
+            rows.push(p.clone());
+            for v in &mut p {
+                let s: f64 = StandardNormal.sample(&mut *rng);
+                *v += step * s;
+            }
+        }
+        let from = p.clone();
+        for k in 1..=approach {
+            let a = k as f64 / (approach + 1) as f64;
+            rows.push(from.iter().map(|f| f + a * (goal - f)).collect());
+        }
+        for _ in 0..settle {
+            rows.push(
+                (0..dim)
+                    .map(|_| {
+                        let e: f64 = StandardNormal.sample(&mut *rng);
+                        goal + 0.05 * e
+                    })
+                    .collect(),
+            );
+        }
+        for r in &rows {
+            truth.push(-r.iter().map(|v| (v - goal).powi(2)).sum::<f64>().sqrt());
+        }
+        let obs = Array2::from_shape_fn((rows.len(), dim), |(t, k)| rows[t][k] as f32);
+        trajs.push(Trajectory::from_states(obs)?);
+    }
+    Ok((Demonstrations::new(trajs)?, truth))
+}
+
+/// What `bench gp-ptr-sparse` measured.
+#[derive(Debug, Serialize)]
+struct SparseTiming {
+    n_states: usize,
+    dim: usize,
+    inducing: usize,
+    batch: usize,
+    n_pairs: usize,
+    iterations: usize,
+    converged: bool,
+    fit_s: f64,
+    s_per_iter: f64,
+    final_elbo: f64,
+    peak_rss_mib: Option<f64>,
+    spearman_vs_truth: Option<f64>,
+    dense_fit_s: Option<f64>,
+    spearman_vs_dense: Option<f64>,
+}
+
+fn run_sparse(args: &SparseBenchArgs) -> Result<()> {
+    let mut rng = rng_from_seed(args.seed);
+    let (demos, truth) = synthetic_latent(args.n, args.demos, args.dim, &mut rng)?;
+    let sampler = PairSampler { pairs: Some(args.pairs_per_state * args.n), ..PairSampler::default() };
+    let comparisons = sampler.sample(&demos, &mut rng)?;
+    let mut config = GpPtrConfig { inference: ptrank_learn::gp_ptr::Inference::Inducing, ..GpPtrConfig::default() };
+    config.sparse.inducing = args.inducing;
+    config.sparse.batch = args.batch;
+    if let Some(it) = args.max_iterations {
+        config.sparse.max_iterations = it;
+    }
+    let start = Instant::now();
+    let model = config.fit_comparisons(&demos, &comparisons, &mut rng, &mut ptrank_core::Silent)?;
+    let fit_s = start.elapsed().as_secs_f64();
+    let peak = peak_rss_mib();
+    let x = demos.stacked_obs();
+    let mean = ptrank_core::RewardModel::reward_batch(&model, x.view())?;
+    let rho_truth = spearman_rho(mean.as_slice().unwrap_or(&[]), &truth);
+    let (dense_fit_s, rho_dense) = if args.compare_dense {
+        let dense_cfg = GpPtrConfig { inference: ptrank_learn::gp_ptr::Inference::Dense, ..GpPtrConfig::default() };
+        let t = Instant::now();
+        let dense =
+            dense_cfg.fit_comparisons(&demos, &comparisons, &mut rng_from_seed(args.seed), &mut ptrank_core::Silent)?;
+        let s = t.elapsed().as_secs_f64();
+        let dm = ptrank_core::RewardModel::reward_batch(&dense, x.view())?;
+        (Some(s), spearman_rho(mean.as_slice().unwrap_or(&[]), dm.as_slice().unwrap_or(&[])))
+    } else {
+        (None, None)
+    };
+    let r = model.report();
+    let timing = SparseTiming {
+        n_states: r.unique_states,
+        dim: args.dim,
+        inducing: r.inducing_points.unwrap_or(0),
+        batch: args.batch,
+        n_pairs: r.comparisons,
+        iterations: r.iterations,
+        converged: r.converged,
+        fit_s,
+        s_per_iter: fit_s / r.iterations.max(1) as f64,
+        final_elbo: r.final_elbo,
+        peak_rss_mib: peak,
+        spearman_vs_truth: rho_truth,
+        dense_fit_s,
+        spearman_vs_dense: rho_dense,
+    };
+    std::fs::create_dir_all(&args.out).with_context(|| format!("{}: cannot create", args.out.display()))?;
+    write_text(&args.out.join("timing.json"), &serde_json::to_string_pretty(&timing)?)?;
+    println!("{}", serde_json::to_string(&timing)?);
+    Ok(())
 }
 
 /// Arguments of `bench compare`.
@@ -178,6 +340,7 @@ fn run_gp_ptr(args: &GpPtrBenchArgs) -> Result<()> {
         Some(p) => crate::fit::read_config(p)?,
         None => GpPtrConfig::default(),
     };
+    config.inference = ptrank_learn::gp_ptr::Inference::Dense;
     let settings = if args.pymc_settings {
         config.advi.optimizer = OptimizerKind::AdagradWindow;
         config.advi.learning_rate = 1e-3;
@@ -198,12 +361,13 @@ fn run_gp_ptr(args: &GpPtrBenchArgs) -> Result<()> {
         bail!("expected {} unique states, got {}", args.n, r.unique_states);
     }
     let mut out = String::from("reward\n");
-    for v in &model.posterior().reward_mean {
+    let posterior = model.posterior().context("bench gp-ptr measures the dense model")?;
+    for v in &posterior.reward_mean {
         out.push_str(&format!("{v}\n"));
     }
     write_text(&args.out.join("rewards.csv"), &out)?;
     let mut trace = String::from("iteration,elbo\n");
-    for (i, v) in model.posterior().elbo_trace.iter().enumerate() {
+    for (i, v) in model.elbo_trace().iter().enumerate() {
         trace.push_str(&format!("{},{v}\n", i + 1));
     }
     write_text(&args.out.join("elbo.csv"), &trace)?;
@@ -288,6 +452,7 @@ fn read_pymc_timing(dir: &Path) -> Result<serde_json::Value> {
 pub fn run(cmd: &BenchCommand) -> Result<()> {
     match cmd {
         BenchCommand::GpPtr(a) => run_gp_ptr(a),
+        BenchCommand::GpPtrSparse(a) => run_sparse(a),
         BenchCommand::Compare(a) => run_compare(a),
     }
 }

@@ -8,7 +8,7 @@ use clap::{Args, ValueEnum};
 use ptrank_core::io::{ReadOptions, read_demonstrations};
 use ptrank_core::{Comparisons, rng_from_seed};
 use ptrank_learn::baseline_files::{D_REX, T_REX};
-use ptrank_learn::gp_ptr::DENSE_STATE_LIMIT;
+use ptrank_learn::gp_ptr::{DENSE_STATE_LIMIT, Inference};
 use ptrank_learn::{DrexConfig, GpLtrConfig, GpMeIrlConfig, GpPtrConfig, RewardLearner, SavedModel, TrexConfig};
 
 use crate::progress::BarObserver;
@@ -57,6 +57,13 @@ pub struct FitArgs {
     /// Most ADVI iterations (overrides the config).
     #[arg(long)]
     pub iterations: Option<usize>,
+    /// Fit GP-PTR with M inducing points (minibatched comparisons; memory linear in the number
+    /// of frames). Without it, inducing points are used above 2000 unique states.
+    #[arg(long)]
+    pub inducing: Option<usize>,
+    /// Comparisons per step of the inducing-point fit.
+    #[arg(long)]
+    pub batch: Option<usize>,
     /// Keep RGB frames as three channels instead of converting them to gray.
     #[arg(long)]
     pub color: bool,
@@ -94,8 +101,16 @@ pub fn run(args: &FitArgs) -> Result<()> {
         }
         config.pairs.pairs = Some(p);
     }
+    if let Some(m) = args.inducing {
+        config.inference = Inference::Inducing;
+        config.sparse.inducing = m;
+    }
+    if let Some(b) = args.batch {
+        config.sparse.batch = b;
+    }
     if let Some(it) = args.iterations {
         config.advi.max_iterations = it;
+        config.sparse.max_iterations = it;
     }
     config.validate()?;
     let demos = read_demonstrations(&args.demos, &ReadOptions { keep_color: args.color })?;
@@ -106,14 +121,19 @@ pub fn run(args: &FitArgs) -> Result<()> {
         Some(path) => Comparisons::read_csv(path, &demos)?,
         None => config.pairs.sample(&demos, &mut rng)?,
     };
-    let frames = demos.total_frames();
-    if frames > DENSE_STATE_LIMIT {
-        eprintln!(
-            "note: {frames} frames; dense GP-PTR costs O(N³) per step above ~{DENSE_STATE_LIMIT} unique states (an inducing-point variant is planned)"
-        );
-    }
     let model = config.fit_comparisons(&demos, &comparisons, &mut rng, &mut bar)?;
     let r = model.report();
+    match (config.inference, r.inducing_points) {
+        (Inference::Auto, Some(m)) => eprintln!(
+            "note: {} unique states > {DENSE_STATE_LIMIT}: fitted with {m} inducing points (--inducing M to choose, or inference = \"dense\" in the config)",
+            r.unique_states
+        ),
+        (Inference::Dense, None) if r.unique_states > DENSE_STATE_LIMIT => eprintln!(
+            "note: dense GP-PTR on {} unique states costs O(N³) per step and O(N²) memory; --inducing M is linear",
+            r.unique_states
+        ),
+        _ => {}
+    }
     let toml_text = toml::to_string(model.config()).context("cannot serialise the resolved config")?;
     SavedModel::GpPtr(model.clone()).save_with(&args.out, Some(args.seed), &[("config.toml", toml_text)])?;
     println!(
@@ -128,6 +148,9 @@ pub fn run(args: &FitArgs) -> Result<()> {
         r.lengthscale,
         start.elapsed().as_secs_f64()
     );
+    if let Some(m) = r.inducing_points {
+        println!("inducing points: {m}, {} comparisons per step", config.sparse.batch);
+    }
     println!("model written to {}", args.out.display());
     Ok(())
 }
@@ -141,8 +164,15 @@ fn baseline_config<T: serde::de::DeserializeOwned + Default>(args: &FitArgs) -> 
 }
 
 fn run_baseline(args: &FitArgs) -> Result<()> {
-    if args.comparisons.is_some() || args.pairs.is_some() || args.iterations.is_some() {
-        bail!("--comparisons, --pairs and --iterations apply to gp-ptr only; baselines take --config");
+    if args.comparisons.is_some()
+        || args.pairs.is_some()
+        || args.iterations.is_some()
+        || args.inducing.is_some()
+        || args.batch.is_some()
+    {
+        bail!(
+            "--comparisons, --pairs, --iterations, --inducing and --batch apply to gp-ptr only; baselines take --config"
+        );
     }
     let demos = read_demonstrations(&args.demos, &ReadOptions { keep_color: args.color })?;
     let mut rng = rng_from_seed(args.seed);

@@ -297,3 +297,34 @@ fn demo_runs_and_writes_its_figure() {
     assert!(img.width() > 400);
     assert!(out_dir.join("model").join("model.json").is_file());
 }
+
+#[test]
+fn inducing_points_on_request_and_automatically_above_the_dense_limit() {
+    let dir = tempfile::tempdir().unwrap();
+    let demos = csv_demos(dir.path(), 3, 12);
+    let model = dir.path().join("sparse");
+    let out = ptrank(&[
+        "fit",
+        "--demos",
+        s(&demos),
+        "--inducing",
+        "8",
+        "--batch",
+        "32",
+        "--iterations",
+        "200",
+        "--out",
+        s(&model),
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("inducing points: 8"));
+    let a = ptrank(&["predict", "--model", s(&model), "--obs", s(&demos)]);
+    assert!(a.status.success(), "{}", String::from_utf8_lossy(&a.stderr));
+    assert_eq!(String::from_utf8_lossy(&a.stdout).lines().count(), 1 + 36);
+    // 2100 distinct frames: the fit switches to inducing points and says so.
+    let big = csv_demos(&dir.path().join("big"), 3, 700);
+    let out = ptrank(&["fit", "--demos", s(&big), "--iterations", "20", "--out", s(&dir.path().join("auto"))]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("2100 unique states > 2000") && stderr.contains("inducing points"), "{stderr}");
+}

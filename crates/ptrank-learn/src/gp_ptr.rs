@@ -8,7 +8,10 @@ use ptrank_core::{
     Comparisons, Demonstrations, Error, Observer, PairSampler, Result, RewardLearner, RewardModel, Silent,
     UncertainReward,
 };
-use ptrank_gp::ptr::{AdviConfig, Family, PtrPosterior, PtrPredictor, PtrPriors, PtrProblem, RewardCov, fit_ptr};
+use ptrank_gp::ptr::{
+    AdviConfig, Family, PtrPosterior, PtrPredictor, PtrPriors, PtrProblem, RewardCov, SparseConfig, SparsePosterior,
+    SparsePredictor, fit_ptr, fit_sparse,
+};
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
@@ -18,9 +21,23 @@ use crate::model_file::{ArrayStore, Manifest, manifest};
 /// Learner name in model files and on the command line.
 pub const LEARNER: &str = "gp-ptr";
 
-/// Above this many unique states dense GP-PTR costs O(N³) per step and O(N²) memory; fits
-/// warn (see `docs/PERFORMANCE.md`). The inducing-point variant is the way past it.
+/// Above this many unique states dense GP-PTR costs O(N³) per step and O(N²) memory
+/// (`docs/PERFORMANCE.md`: 0.29 s and 215 MiB per step at 2000); [`Inference::Auto`] switches to
+/// inducing points there.
 pub const DENSE_STATE_LIMIT: usize = 2000;
+
+/// Dense or inducing-point inference.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum Inference {
+    /// Dense up to [`DENSE_STATE_LIMIT`] unique states, inducing points above.
+    #[default]
+    Auto,
+    /// The dense model (ADVI over every state's reward), at any size.
+    Dense,
+    /// Inducing points ([`GpPtrConfig::sparse`]) at any size.
+    Inducing,
+}
 
 /// Configuration of GP-PTR; `Default` is the paper's model with our ADVI defaults.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
@@ -30,8 +47,12 @@ pub struct GpPtrConfig {
     pub pairs: PairSampler,
     /// Kernel and priors.
     pub priors: PtrPriors,
-    /// Variational inference settings.
+    /// Variational inference settings (dense).
     pub advi: AdviConfig,
+    /// Dense or inducing points.
+    pub inference: Inference,
+    /// Inducing-point settings (used when [`GpPtrConfig::inference`] picks them).
+    pub sparse: SparseConfig,
 }
 
 /// What a fit did.
@@ -51,6 +72,9 @@ pub struct FitReport {
     pub final_elbo: f64,
     /// Posterior median of the length scale.
     pub lengthscale: f64,
+    /// Inducing points, when the inducing-point variant was fitted.
+    #[serde(default)]
+    pub inducing_points: Option<usize>,
 }
 
 /// A fitted GP-PTR reward model.
@@ -58,8 +82,15 @@ pub struct FitReport {
 pub struct GpPtr {
     config: GpPtrConfig,
     obs_shape: Vec<usize>,
-    predictor: PtrPredictor,
+    predictor: Predictor,
     report: FitReport,
+}
+
+/// The fitted posterior, dense or inducing-point.
+#[derive(Debug, Clone)]
+enum Predictor {
+    Dense(PtrPredictor),
+    Sparse(SparsePredictor),
 }
 
 impl GpPtrConfig {
@@ -69,6 +100,7 @@ impl GpPtrConfig {
             return Err(Error::InvalidConfig("the number of pairs must be at least 1".into()));
         }
         self.advi.validate()?;
+        self.sparse.validate()?;
         for p in [self.priors.lengthscale, self.priors.noise] {
             p.validate().map_err(Error::InvalidConfig)?;
         }
@@ -109,25 +141,46 @@ impl GpPtrConfig {
             .collect();
         let rows: Vec<(usize, usize, bool)> =
             comparisons.iter().map(|c| (offsets[c.demo] + c.t1, offsets[c.demo] + c.t2, c.g)).collect();
-        let problem = PtrProblem::new(states.view(), &rows)?;
-        let posterior = fit_ptr(&problem, &self.priors, &self.advi, rng, observer)?;
-        let trace = &posterior.elbo_trace;
-        let tail = &trace[trace.len().saturating_sub(100)..];
-        let report = FitReport {
-            frames: demos.total_frames(),
-            unique_states: problem.n(),
-            comparisons: comparisons.len(),
-            iterations: trace.len(),
-            converged: posterior.converged,
-            final_elbo: tail.iter().sum::<f64>() / tail.len().max(1) as f64,
-            lengthscale: posterior.log_lengthscale.0.exp(),
+        let unique = ptrank_gp::ptr::merge_duplicates(states.view()).0.len();
+        let inducing = match self.inference {
+            Inference::Dense => false,
+            Inference::Inducing => true,
+            Inference::Auto => unique > DENSE_STATE_LIMIT,
         };
-        Ok(GpPtr {
-            config: self.clone(),
-            obs_shape: demos.obs_shape().to_vec(),
-            predictor: PtrPredictor::new(posterior)?,
-            report,
-        })
+        let tail_mean = |trace: &[f64]| {
+            let tail = &trace[trace.len().saturating_sub(100)..];
+            tail.iter().sum::<f64>() / tail.len().max(1) as f64
+        };
+        let (predictor, report) = if inducing {
+            let problem = PtrProblem::without_distances(states.view(), &rows)?;
+            let posterior = fit_sparse(&problem, &self.priors, &self.sparse, rng, observer)?;
+            let report = FitReport {
+                frames: demos.total_frames(),
+                unique_states: problem.n(),
+                comparisons: comparisons.len(),
+                iterations: posterior.elbo_trace.len(),
+                converged: posterior.converged,
+                final_elbo: tail_mean(&posterior.elbo_trace),
+                lengthscale: posterior.log_lengthscale.0.exp(),
+                inducing_points: Some(posterior.z.nrows()),
+            };
+            (Predictor::Sparse(SparsePredictor::new(posterior, self.sparse.jitter)?), report)
+        } else {
+            let problem = PtrProblem::new(states.view(), &rows)?;
+            let posterior = fit_ptr(&problem, &self.priors, &self.advi, rng, observer)?;
+            let report = FitReport {
+                frames: demos.total_frames(),
+                unique_states: problem.n(),
+                comparisons: comparisons.len(),
+                iterations: posterior.elbo_trace.len(),
+                converged: posterior.converged,
+                final_elbo: tail_mean(&posterior.elbo_trace),
+                lengthscale: posterior.log_lengthscale.0.exp(),
+                inducing_points: None,
+            };
+            (Predictor::Dense(PtrPredictor::new(posterior)?), report)
+        };
+        Ok(GpPtr { config: self.clone(), obs_shape: demos.obs_shape().to_vec(), predictor, report })
     }
 }
 
@@ -155,9 +208,28 @@ impl GpPtr {
         &self.report
     }
 
-    /// The variational posterior at the training states.
-    pub fn posterior(&self) -> &PtrPosterior {
-        self.predictor.posterior()
+    /// The dense variational posterior at the training states (`None` for inducing points).
+    pub fn posterior(&self) -> Option<&PtrPosterior> {
+        match &self.predictor {
+            Predictor::Dense(p) => Some(p.posterior()),
+            Predictor::Sparse(_) => None,
+        }
+    }
+
+    /// The inducing-point posterior (`None` for the dense model).
+    pub fn sparse_posterior(&self) -> Option<&SparsePosterior> {
+        match &self.predictor {
+            Predictor::Sparse(p) => Some(p.posterior()),
+            Predictor::Dense(_) => None,
+        }
+    }
+
+    /// The ELBO estimate at every iteration.
+    pub fn elbo_trace(&self) -> &[f64] {
+        match &self.predictor {
+            Predictor::Dense(p) => &p.posterior().elbo_trace,
+            Predictor::Sparse(p) => &p.posterior().elbo_trace,
+        }
     }
 
     fn check_width(&self, x: ArrayView2<'_, f32>) -> Result<()> {
@@ -174,9 +246,22 @@ impl GpPtr {
 
     /// The manifest and arrays of a model folder.
     pub fn to_files(&self, seed: Option<u64>) -> Result<(Manifest, ArrayStore)> {
-        let p = self.posterior();
         let mut store = ArrayStore::default();
         let dyn1 = |a: &Array1<f64>| a.clone().into_dyn();
+        let p = match &self.predictor {
+            Predictor::Dense(p) => p.posterior(),
+            Predictor::Sparse(p) => {
+                let q = p.posterior();
+                store.insert("inducing", q.z.clone().into_dyn());
+                store.insert("inducing_mean", dyn1(&q.mean));
+                store.insert("inducing_scale", q.scale.clone().into_dyn());
+                store.insert("log_noise_mean", dyn1(&q.log_noise_mean));
+                store
+                    .insert("log_lengthscale", Array1::from(vec![q.log_lengthscale.0, q.log_lengthscale.1]).into_dyn());
+                store.insert("elbo_trace", Array1::from(q.elbo_trace.clone()).into_dyn());
+                return self.manifest_with(seed, store);
+            }
+        };
         store.insert("states", p.x.clone().into_dyn());
         store.insert("reward_mean", dyn1(&p.reward_mean));
         match &p.reward_cov {
@@ -187,6 +272,10 @@ impl GpPtr {
         store.insert("log_noise_sd", dyn1(&p.log_noise_sd));
         store.insert("log_lengthscale", Array1::from(vec![p.log_lengthscale.0, p.log_lengthscale.1]).into_dyn());
         store.insert("elbo_trace", Array1::from(p.elbo_trace.clone()).into_dyn());
+        self.manifest_with(seed, store)
+    }
+
+    fn manifest_with(&self, seed: Option<u64>, store: ArrayStore) -> Result<(Manifest, ArrayStore)> {
         let config = serde_json::to_value(&self.config).map_err(|e| Error::InvalidData(e.to_string()))?;
         let mut fit = serde_json::to_value(&self.report).map_err(|e| Error::InvalidData(e.to_string()))?;
         if let Some(obj) = fit.as_object_mut() {
@@ -204,11 +293,40 @@ impl GpPtr {
         let report: FitReport = serde_json::from_value(strip_encoder(&manifest.fit))
             .map_err(|e| Error::format(&mpath, format!("invalid fit summary ({e})")))?;
         let dim: usize = manifest.obs_shape.iter().product();
-        let states = store.take("states", &[None, Some(dim)], &wpath)?;
-        let n = states.shape()[0];
         let vec_of = |a: ndarray::ArrayD<f64>| -> Result<Array1<f64>> {
             a.into_dimensionality::<ndarray::Ix1>().map_err(|e| Error::format(&wpath, e.to_string()))
         };
+        let mat_of = |a: ndarray::ArrayD<f64>| -> Result<ndarray::Array2<f64>> {
+            a.into_dimensionality::<ndarray::Ix2>().map_err(|e| Error::format(&wpath, e.to_string()))
+        };
+        if let Some(m) = report.inducing_points {
+            let z = mat_of(store.take("inducing", &[Some(m), Some(dim)], &wpath)?)?;
+            let mean = vec_of(store.take("inducing_mean", &[Some(m)], &wpath)?)?;
+            let scale = mat_of(store.take("inducing_scale", &[Some(m), Some(m)], &wpath)?)?;
+            let log_noise_mean = vec_of(store.take("log_noise_mean", &[Some(report.unique_states)], &wpath)?)?;
+            let ll = vec_of(store.take("log_lengthscale", &[Some(2)], &wpath)?)?;
+            let elbo_trace = vec_of(store.take("elbo_trace", &[None], &wpath)?)?.to_vec();
+            let posterior = SparsePosterior {
+                priors: config.priors,
+                z,
+                log_lengthscale: (ll[0], ll[1]),
+                mean,
+                scale,
+                log_noise_mean,
+                elbo_trace,
+                converged: report.converged,
+            };
+            let predictor = SparsePredictor::new(posterior, config.sparse.jitter)
+                .map_err(|e| Error::format(&wpath, e.to_string()))?;
+            return Ok(Self {
+                config,
+                obs_shape: manifest.obs_shape.clone(),
+                predictor: Predictor::Sparse(predictor),
+                report,
+            });
+        }
+        let states = store.take("states", &[None, Some(dim)], &wpath)?;
+        let n = states.shape()[0];
         let reward_mean = vec_of(store.take("reward_mean", &[Some(n)], &wpath)?)?;
         let reward_cov = match config.advi.family {
             Family::MeanField => RewardCov::Diagonal(vec_of(store.take("reward_var", &[Some(n)], &wpath)?)?),
@@ -235,7 +353,7 @@ impl GpPtr {
             converged: report.converged,
         };
         let predictor = PtrPredictor::new(posterior).map_err(|e| Error::format(&wpath, e.to_string()))?;
-        Ok(Self { config, obs_shape: manifest.obs_shape.clone(), predictor, report })
+        Ok(Self { config, obs_shape: manifest.obs_shape.clone(), predictor: Predictor::Dense(predictor), report })
     }
 }
 
@@ -257,6 +375,9 @@ impl UncertainReward for GpPtr {
     fn reward_moments(&self, x: ArrayView2<'_, f32>) -> Result<(Array1<f64>, Array1<f64>)> {
         self.check_width(x)?;
         let z = IdentityEncoder.encode(x)?;
-        Ok(self.predictor.predict(z.view())?)
+        Ok(match &self.predictor {
+            Predictor::Dense(p) => p.predict(z.view())?,
+            Predictor::Sparse(p) => p.predict(z.view())?,
+        })
     }
 }

@@ -119,6 +119,7 @@ fn same_seed_bit_equal_and_save_load_identical() {
     let a = cfg.fit(&demos, &mut rng_from_seed(9)).unwrap();
     let b = cfg.fit(&demos, &mut rng_from_seed(9)).unwrap();
     assert_eq!(a.posterior(), b.posterior());
+    assert!(a.posterior().is_some());
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("model");
     SavedModel::GpPtr(a.clone()).save(&path, Some(9)).unwrap();
@@ -150,4 +151,61 @@ fn predictive_variance_grows_away_from_the_data() {
     assert!(vf[0] > vn[0]);
     // Far from all data the GP reverts to its prior: mean 0, variance k(x, x) = 1.
     assert!(mf[0].abs() < 1e-6 && (vf[0] - 1.0).abs() < 1e-6);
+}
+
+#[test]
+fn inducing_points_fit_twenty_thousand_latent_states_at_reduced_iterations() {
+    // 20 000 distinct 16-d states on 20 drifting walks: reward should rise along each walk.
+    let (n_demos, len, dim) = (20, 1000, 16);
+    let mut rng = rng_from_seed(12);
+    let drift: Vec<f64> = (0..dim).map(|_| rng.random_range(-1.0..1.0)).collect();
+    let trajs: Vec<Trajectory> = (0..n_demos)
+        .map(|_| {
+            let mut p: Vec<f64> = (0..dim).map(|_| rng.random_range(-1.0..1.0)).collect();
+            let rows: Vec<Vec<f64>> = (0..len)
+                .map(|_| {
+                    let row = p.clone();
+                    for (v, d) in p.iter_mut().zip(&drift) {
+                        let s: f64 = StandardNormal.sample(&mut rng);
+                        *v += 0.002 * d + 0.01 * s;
+                    }
+                    row
+                })
+                .collect();
+            Trajectory::from_states(Array2::from_shape_fn((len, dim), |(t, k)| rows[t][k] as f32)).unwrap()
+        })
+        .collect();
+    let demos = Demonstrations::new(trajs).unwrap();
+    let mut cfg = GpPtrConfig::default();
+    cfg.pairs.pairs = Some(40_000);
+    cfg.sparse.inducing = 64;
+    cfg.sparse.batch = 128;
+    cfg.sparse.max_iterations = 300;
+    let model = cfg.fit(&demos, &mut rng_from_seed(1)).unwrap();
+    let r = model.report();
+    assert_eq!(r.unique_states, 20_000);
+    assert_eq!(r.inducing_points, Some(64), "above 2000 states the fit switches to inducing points");
+    assert!(model.posterior().is_none() && model.sparse_posterior().is_some());
+    let first = demos.trajectories()[0].obs();
+    let (mean, var) = model.reward_moments(first).unwrap();
+    assert!(var.iter().all(|v| v.is_finite() && *v >= 0.0));
+    let t: Vec<f64> = (0..len).map(|i| i as f64).collect();
+    let rho = spearman_rho(mean.as_slice().unwrap(), &t).unwrap();
+    assert!(rho > 0.8, "reward vs time along a walk: Spearman {rho}");
+}
+
+#[test]
+fn inducing_point_model_saves_and_loads_with_identical_predictions() {
+    let demos = exploratory_demos(4, 3);
+    let mut cfg = GpPtrConfig { inference: ptrank_learn::gp_ptr::Inference::Inducing, ..GpPtrConfig::default() };
+    cfg.sparse.inducing = 16;
+    cfg.sparse.max_iterations = 300;
+    let model = cfg.fit(&demos, &mut rng_from_seed(2)).unwrap();
+    let again = cfg.fit(&demos, &mut rng_from_seed(2)).unwrap();
+    assert_eq!(model.sparse_posterior(), again.sparse_posterior(), "same seed, same posterior");
+    let dir = tempfile::tempdir().unwrap();
+    SavedModel::GpPtr(model.clone()).save(dir.path(), Some(2)).unwrap();
+    let loaded = SavedModel::load(dir.path()).unwrap();
+    let x = demos.stacked_obs();
+    assert_eq!(model.reward_moments(x.view()).unwrap(), loaded.reward_moments(x.view()).unwrap());
 }
