@@ -88,6 +88,9 @@ pub fn read_toml<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T> {
 
 /// Runs `ptrank fit`.
 pub fn run(args: &FitArgs) -> Result<()> {
+    if args.grid_size.is_some() && !matches!(args.learner, Learner::GpMeIrl | Learner::DRex) {
+        bail!("--grid-size applies to gp-me-irl and d-rex only");
+    }
     if args.learner != Learner::GpPtr {
         return run_baseline(args);
     }
@@ -112,7 +115,10 @@ pub fn run(args: &FitArgs) -> Result<()> {
         config.advi.max_iterations = it;
         config.sparse.max_iterations = it;
     }
-    config.validate()?;
+    match &args.config {
+        Some(p) => config.validate().with_context(|| format!("{}: invalid config", p.display()))?,
+        None => config.validate()?,
+    }
     let demos = read_demonstrations(&args.demos, &ReadOptions { keep_color: args.color })?;
     let mut rng = rng_from_seed(args.seed);
     let mut bar = BarObserver::new("ADVI", config.advi.max_iterations);
@@ -178,33 +184,43 @@ fn run_baseline(args: &FitArgs) -> Result<()> {
     let mut rng = rng_from_seed(args.seed);
     let start = Instant::now();
     let shape = demos.obs_shape().to_vec();
-    let (model, toml_text) = match args.learner {
-        Learner::GpLtr => {
-            let c: GpLtrConfig = baseline_config(args)?;
-            (SavedModel::GpLtr(c.fit(&demos, &mut rng)?, shape), toml::to_string(&c)?)
-        }
-        Learner::GpMeIrl => {
-            let mut c: GpMeIrlConfig = baseline_config(args)?;
-            if let Some(g) = args.grid_size {
-                c.grid_size = g;
+    let fitted = || -> Result<(SavedModel, String)> {
+        Ok(match args.learner {
+            Learner::GpLtr => {
+                let c: GpLtrConfig = baseline_config(args)?;
+                (SavedModel::GpLtr(c.fit(&demos, &mut rng)?, shape), toml::to_string(&c)?)
             }
-            (SavedModel::GpMeIrl(c.fit(&demos, &mut rng)?, c.clone(), shape), toml::to_string(&c)?)
-        }
-        Learner::TRex => {
-            let c: TrexConfig = baseline_config(args)?;
-            let json = serde_json::to_value(&c)?;
-            (SavedModel::Trex(c.fit(&demos, &mut rng)?, T_REX, json), toml::to_string(&c)?)
-        }
-        Learner::DRex => {
-            let mut c: DrexConfig = baseline_config(args)?;
-            if let Some(g) = args.grid_size {
-                c.grid_size = g;
+            Learner::GpMeIrl => {
+                let mut c: GpMeIrlConfig = baseline_config(args)?;
+                if let Some(g) = args.grid_size {
+                    c.grid_size = g;
+                }
+                (SavedModel::GpMeIrl(c.fit(&demos, &mut rng)?, c.clone(), shape), toml::to_string(&c)?)
             }
-            let json = serde_json::to_value(&c)?;
-            (SavedModel::Trex(c.fit(&demos, &mut rng)?, D_REX, json), toml::to_string(&c)?)
-        }
-        Learner::GpPtr => unreachable!("handled by run"),
+            Learner::TRex => {
+                let c: TrexConfig = baseline_config(args)?;
+                let json = serde_json::to_value(&c)?;
+                (SavedModel::Trex(c.fit(&demos, &mut rng)?, T_REX, json), toml::to_string(&c)?)
+            }
+            Learner::DRex => {
+                let mut c: DrexConfig = baseline_config(args)?;
+                if let Some(g) = args.grid_size {
+                    c.grid_size = g;
+                }
+                let json = serde_json::to_value(&c)?;
+                (SavedModel::Trex(c.fit(&demos, &mut rng)?, D_REX, json), toml::to_string(&c)?)
+            }
+            Learner::GpPtr => unreachable!("handled by run"),
+        })
     };
+    let (model, toml_text) = fitted().with_context(|| {
+        let hint = if matches!(args.learner, Learner::GpMeIrl | Learner::DRex) {
+            " (grid learners: see --grid-size)"
+        } else {
+            ""
+        };
+        format!("{}{hint}", args.demos.display())
+    })?;
     model.save_with(&args.out, Some(args.seed), &[("config.toml", toml_text)])?;
     println!(
         "fitted {} on {} demonstrations ({} frames) in {:.2}s",

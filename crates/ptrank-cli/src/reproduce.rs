@@ -131,6 +131,24 @@ pub fn run(cmd: &ReproduceCommand) -> Result<()> {
     }
 }
 
+/// Fills a fresh temporary folder and renames it over `out`: a failed run leaves no partial
+/// (or stale) output behind.
+fn write_folder(out: &Path, fill: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
+    let mut failure = None;
+    let result = ptrank_core::io::write_dir_atomically(out, |tmp| {
+        fill(tmp).map_err(|e| {
+            let msg = format!("{e:#}");
+            failure = Some(e);
+            ptrank_core::Error::InvalidData(msg)
+        })
+    });
+    match (result, failure) {
+        (_, Some(e)) => Err(e),
+        (Err(e), None) => Err(e.into()),
+        (Ok(()), None) => Ok(()),
+    }
+}
+
 fn study_from(args: &StudyArgs, demonstrator: Option<Demonstrator>) -> Result<GridStudy> {
     let mut s: GridStudy = match &args.config {
         Some(p) => crate::fit::read_toml(p)?,
@@ -145,7 +163,10 @@ fn study_from(args: &StudyArgs, demonstrator: Option<Demonstrator>) -> Result<Gr
     if let Some(t) = args.trials {
         s.trials = t;
     }
-    s.validate()?;
+    match &args.config {
+        Some(p) => s.validate().with_context(|| format!("{}: invalid study", p.display()))?,
+        None => s.validate()?,
+    }
     Ok(s)
 }
 
@@ -179,19 +200,13 @@ fn run_gridworld(args: &GridworldArgs) -> Result<()> {
     study.validate()?;
     let shard = args.shard.unwrap_or((0, 1));
     let n_here = (0..study.envs).filter(|e| e % shard.1 == shard.0).count();
-    std::fs::create_dir_all(&args.study.out).with_context(|| format!("{}: cannot create", args.study.out.display()))?;
     let pb = bar(&format!("grid world ({})", study.demonstrator.name()), n_here);
     let start = Instant::now();
     let outcomes = study.run(args.study.seed, shard, &|| pb.inc(1))?;
     pb.finish_and_clear();
     let secs = start.elapsed().as_secs_f64();
-    let out = &args.study.out;
     let rows = rows(&outcomes);
-    write_results(&out.join("results.csv"), &rows)?;
     let demos = demo_rows(&outcomes);
-    write_csv(&out.join("demos.csv"), &demos)?;
-    write_text(&out.join("config.toml"), &config_text(&study, args.study.seed)?)?;
-    write_failures(out, &outcomes)?;
     let header = format!(
         "# Grid world, {} demonstrations (seed {}, shard {}/{}, {secs:.0} s)",
         study.demonstrator.name(),
@@ -200,10 +215,18 @@ fn run_gridworld(args: &GridworldArgs) -> Result<()> {
         shard.1
     );
     let md = summary(&rows, &demos, study.demonstrator, &header);
-    write_text(&out.join("summary.md"), &md)?;
-    for o in outcomes.iter().take(3) {
-        reward_maps(&out.join(format!("reward_maps_env{}.png", o.env)), o)?;
-    }
+    let out = &args.study.out;
+    write_folder(out, |dir| {
+        write_results(&dir.join("results.csv"), &rows)?;
+        write_csv(&dir.join("demos.csv"), &demos)?;
+        write_text(&dir.join("config.toml"), &config_text(&study, args.study.seed)?)?;
+        write_text(&dir.join("summary.md"), &md)?;
+        write_failures(dir, &outcomes)?;
+        for o in outcomes.iter().take(3) {
+            reward_maps(&dir.join(format!("reward_maps_env{}.png", o.env)), o)?;
+        }
+        Ok(())
+    })?;
     println!("{md}");
     eprintln!("wrote {}/results.csv, summary.md, config.toml and reward maps in {secs:.1}s", out.display());
     Ok(())
@@ -216,13 +239,12 @@ fn write_failures(out: &Path, outcomes: &[EnvOutcome]) -> Result<()> {
             text.push_str(&format!("env {} {}: {e}\n", o.env, m.name()));
         }
     }
-    let path = out.join("failures.txt");
     if text.is_empty() {
-        let _ = std::fs::remove_file(&path);
         return Ok(());
     }
+    let path = out.join("failures.txt");
     let n = text.lines().count();
-    eprintln!("{n} fits failed (those methods acted on a flat reward there); see {}", path.display());
+    eprintln!("{n} fits failed (those methods acted on a flat reward there); see failures.txt");
     write_text(&path, &text)
 }
 
@@ -249,13 +271,11 @@ fn run_sweep(args: &SweepArgs) -> Result<()> {
         SweepArg::Count => SweepBy::Count { counts: args.counts.clone() },
     };
     let out = &args.study.out;
-    std::fs::create_dir_all(out).with_context(|| format!("{}: cannot create", out.display()))?;
     let pb = bar("sweep", study.envs);
     let start = Instant::now();
     let rows = study.sweep(&by, args.study.seed, &|| pb.inc(1))?;
     pb.finish_and_clear();
     let secs = start.elapsed().as_secs_f64();
-    write_csv(&out.join("sweep.csv"), &rows)?;
     let (x_name, title) = match args.by {
         SweepArg::Length => ("mean demonstration length (frames)", "Return vs demonstration length"),
         SweepArg::Count => ("demonstrations", "Return vs number of demonstrations"),
@@ -269,13 +289,16 @@ fn run_sweep(args: &SweepArgs) -> Result<()> {
         study.trials,
         args.study.seed
     );
-    write_text(&out.join("sweep.md"), &md)?;
-    write_text(&out.join("config.toml"), &config_text(&study, args.study.seed)?)?;
     let series: Vec<Series> = sweep_curves(&rows)
         .into_iter()
         .map(|(m, pts)| Series { name: m.name().into(), points: pts.iter().map(|p| (p.0, p.1)).collect() })
         .collect();
-    line_plot(&out.join("sweep.png"), title, x_name, "mean true return", &series)?;
+    write_folder(out, |dir| {
+        write_csv(&dir.join("sweep.csv"), &rows)?;
+        write_text(&dir.join("sweep.md"), &md)?;
+        write_text(&dir.join("config.toml"), &config_text(&study, args.study.seed)?)?;
+        line_plot(&dir.join("sweep.png"), title, x_name, "mean true return", &series)
+    })?;
     println!("{md}");
     eprintln!("wrote {}/sweep.csv, sweep.md, sweep.png in {secs:.1}s", out.display());
     Ok(())
@@ -314,15 +337,16 @@ fn run_merge(args: &MergeArgs) -> Result<()> {
     if envs.len() != study.envs {
         eprintln!("note: {} of the study's {} environments are present", envs.len(), study.envs);
     }
-    std::fs::create_dir_all(&args.out).with_context(|| format!("{}: cannot create", args.out.display()))?;
-    write_results(&args.out.join("results.csv"), &all)?;
     demos.sort_by_key(|d| (d.env, d.demo));
-    write_csv(&args.out.join("demos.csv"), &demos)?;
-    write_text(&args.out.join("config.toml"), &cfg_text)?;
     let header =
         format!("# Grid world, {} demonstrations (merged from {} shards)", study.demonstrator.name(), args.dirs.len());
     let md = summary(&all, &demos, study.demonstrator, &header);
-    write_text(&args.out.join("summary.md"), &md)?;
+    write_folder(&args.out, |dir| {
+        write_results(&dir.join("results.csv"), &all)?;
+        write_csv(&dir.join("demos.csv"), &demos)?;
+        write_text(&dir.join("config.toml"), &cfg_text)?;
+        write_text(&dir.join("summary.md"), &md)
+    })?;
     println!("{md}");
     Ok(())
 }

@@ -328,3 +328,26 @@ fn inducing_points_on_request_and_automatically_above_the_dense_limit() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(stderr.contains("2100 unique states > 2000") && stderr.contains("inducing points"), "{stderr}");
 }
+
+#[test]
+fn the_readme_config_example_is_accepted() {
+    let readme = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../../README.md")).unwrap();
+    let start = readme.find("```toml\n").unwrap() + "```toml\n".len();
+    let end = start + readme[start..].find("```").unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("config.toml");
+    std::fs::write(&cfg, &readme[start..end]).unwrap();
+    let demos = csv_demos(dir.path(), 2, 8);
+    let out = ptrank(&[
+        "fit",
+        "--demos",
+        s(&demos),
+        "--config",
+        s(&cfg),
+        "--iterations",
+        "50",
+        "--out",
+        s(&dir.path().join("m")),
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+}

@@ -116,7 +116,10 @@ fn every_baseline_fits_saves_and_reloads_with_identical_predictions() {
     std::fs::write(demos.join("b.csv"), "x,y\n4,4\n3,4\n3,3\n3,2\n").unwrap();
     for learner in ["gp-ltr", "gp-me-irl", "t-rex", "d-rex"] {
         let model = dir.path().join(learner);
-        ok(&ptrank(&["fit", "--demos", s(&demos), "--learner", learner, "--grid-size", "5", "--out", s(&model)]));
+        let grid: &[&str] = if matches!(learner, "gp-me-irl" | "d-rex") { &["--grid-size", "5"] } else { &[] };
+        let mut args = vec!["fit", "--demos", s(&demos), "--learner", learner, "--out", s(&model)];
+        args.extend_from_slice(grid);
+        ok(&ptrank(&args));
         let first = ok(&ptrank(&["predict", "--model", s(&model), "--obs", s(&demos)]));
         let again = ok(&ptrank(&["predict", "--model", s(&model), "--obs", s(&demos)]));
         assert_eq!(first, again);

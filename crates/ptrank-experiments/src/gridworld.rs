@@ -10,13 +10,12 @@
 //!
 //! The paper does not give the grid size, the attractor's width or the horizon. Ours:
 //! 10 × 10 cells, peak 1, width 1.5 cells, horizon 15 moves — chosen once, before running any
-//! method, so that the oracle's mean return (≈ 9.5) is on the scale of the paper's best numbers.
+//! method, so that the oracle's mean return (≈ 10.6) is on the scale of the paper's best numbers.
 
 use std::collections::BTreeMap;
 use std::path::Path;
 
 use anyhow::{Context, Result, bail};
-use ndarray::Array2;
 use ptrank_core::{Demonstrations, RewardLearner, RewardModel, Trajectory, rng_from_seed};
 use ptrank_envs::{Cell, GridWorld};
 use ptrank_learn::{DrexConfig, GpLtrConfig, GpMeIrlConfig, GpPtrConfig, TrexConfig};
@@ -356,13 +355,15 @@ impl GridStudy {
         let mut maps = BTreeMap::new();
         let mut returns = BTreeMap::new();
         let mut failures = Vec::new();
+        // One draw from the caller's stream, then a stream per method derived from it: adding or
+        // removing a method leaves every other method's numbers unchanged.
+        let base: u64 = rng.random();
         for &m in &self.methods {
+            let mut mrng = rng_from_seed(base ^ (m as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15));
             if m == Method::Random {
-                returns.insert(m, self.random_returns(&world, starts, rng));
+                returns.insert(m, self.random_returns(&world, starts, &mut mrng));
                 continue;
             }
-            // Each method gets its own stream, so adding or removing one leaves the others unchanged.
-            let mut mrng = rng_from_seed(rng.random::<u64>() ^ (m as u64));
             let map = match self.reward_map(m, &world, &demos, &mut mrng) {
                 Ok(map) => map,
                 Err(e) => {
@@ -615,7 +616,10 @@ pub fn sweep_curves(rows: &[SweepRow]) -> BTreeMap<Method, Vec<(f64, f64, f64)>>
     for ((m, _), (xs, ys)) in acc {
         let (mx, _) = mean_std(&xs);
         let (my, sd) = mean_std(&ys);
-        out.entry(m).or_default().push((mx, my, sd / (ys.len() as f64).sqrt()));
+        // Standard error with the sample (n − 1) standard deviation.
+        let n = ys.len() as f64;
+        let se = if n > 1.0 { sd * (n / (n - 1.0)).sqrt() / n.sqrt() } else { 0.0 };
+        out.entry(m).or_default().push((mx, my, se));
     }
     out
 }
@@ -642,12 +646,6 @@ pub fn sweep_table(rows: &[SweepRow], x_name: &str) -> String {
         s.push('\n');
     }
     s
-}
-
-/// Demonstrations as `[x, y]` frames, for saving beside results.
-pub fn demos_array(paths: &[Vec<Cell>]) -> Array2<f32> {
-    let all: Vec<Cell> = paths.iter().flatten().copied().collect();
-    GridWorld::observe_all(&all)
 }
 
 #[cfg(test)]

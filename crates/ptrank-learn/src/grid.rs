@@ -46,13 +46,15 @@ pub fn grid_paths(demos: &Demonstrations, size: usize) -> Result<Vec<Vec<Cell>>>
         .collect()
 }
 
-/// [`grid_paths`], also checking that consecutive frames are one move apart (or the same cell:
-/// a move into a wall).
+/// [`grid_paths`], also checking that consecutive frames are one move apart, or the same cell
+/// on the border (a move into a wall; there is no stay action).
 pub fn grid_walks(demos: &Demonstrations, size: usize) -> Result<Vec<Vec<Cell>>> {
     let paths = grid_paths(demos, size)?;
+    let on_border = |c: Cell| c.0 == 0 || c.1 == 0 || c.0 + 1 == size || c.1 + 1 == size;
     for (d, p) in paths.iter().enumerate() {
         for (t, w) in p.windows(2).enumerate() {
-            if w[0] != w[1] && move_between(w[0], w[1]).is_none() {
+            let stays = w[0] == w[1];
+            if (stays && !on_border(w[0])) || (!stays && move_between(w[0], w[1]).is_none()) {
                 return Err(Error::InvalidData(format!(
                     "demonstration {d} frame {}: {:?} is not one move from {:?}",
                     t + 1,

@@ -19,6 +19,8 @@ use ptrank_core::{Demonstrations, Error, Result, RewardLearner, RewardModel};
 use rand::{Rng, RngExt};
 use serde::{Deserialize, Serialize};
 
+use ptrank_gp::quadrature::{log_sigmoid, sigmoid};
+
 use crate::mlp::{Mlp, MlpAdam};
 
 /// T-REX settings.
@@ -142,9 +144,9 @@ impl TrexConfig {
                     let (worse, better) = &pairs[p];
                     let rw: f64 = worse.iter().map(|&u| r[u]).sum();
                     let rb: f64 = better.iter().map(|&u| r[u]).sum();
-                    // loss = −log σ(rb − rw) = softplus(rw − rb).
+                    // loss = −log σ(rb − rw), d loss / d rw = σ(rw − rb).
                     let z = rw - rb;
-                    epoch_loss += softplus(z);
+                    epoch_loss -= log_sigmoid(-z);
                     let g = sigmoid(z) / chunk.len() as f64;
                     for &u in worse {
                         d_r[(u, 0)] += g;
@@ -245,14 +247,6 @@ fn shuffle(v: &mut [usize], rng: &mut dyn Rng) {
         let j = rng.random_range(0..=i);
         v.swap(i, j);
     }
-}
-
-fn softplus(z: f64) -> f64 {
-    if z > 0.0 { z + (-z).exp().ln_1p() } else { z.exp().ln_1p() }
-}
-
-fn sigmoid(z: f64) -> f64 {
-    if z >= 0.0 { 1.0 / (1.0 + (-z).exp()) } else { z.exp() / (1.0 + z.exp()) }
 }
 
 #[cfg(test)]

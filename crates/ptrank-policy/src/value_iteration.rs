@@ -293,6 +293,9 @@ pub fn visitation_frequencies(mdp: &TabularMdp, plan: &SoftPlan, start: &[f64], 
     }
     let (steps, gamma) = match plan.horizon {
         Horizon::Finite { steps } => (steps, 1.0),
+        Horizon::Discounted { .. } if sweeps == 0 => {
+            return Err(Error::InvalidConfig("discounted visitation frequencies need at least one step".into()));
+        }
         Horizon::Discounted { gamma, .. } => (sweeps, gamma),
     };
     let na = mdp.n_actions;

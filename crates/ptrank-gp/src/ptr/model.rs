@@ -122,9 +122,7 @@ impl PtrProblem {
     /// As [`PtrProblem::new`], without the `N × N` distance matrix the dense ELBO needs (for
     /// the inducing-point fit, whose memory must stay linear in `N`).
     pub fn without_distances(states: ArrayView2<'_, f64>, comparisons: &[(usize, usize, bool)]) -> Result<Self> {
-        let mut p = Self::build(states, comparisons)?;
-        p.dist = Mat::zeros(0, 0);
-        Ok(p)
+        Self::build(states, comparisons)
     }
 
     /// Whether the distance matrix of the dense ELBO is present.

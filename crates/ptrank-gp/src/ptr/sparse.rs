@@ -331,13 +331,11 @@ impl<'a> SparseElbo<'a> {
         grad[Layout::W_L] = g_ul * d.eps_l * w_l.exp() + 1.0;
         value += w_l;
         // KL(N(m, SSᵀ) ‖ N(0, I)) = ½(‖S‖² + ‖m‖² − M) − Σ log S_kk.
-        let mean = &p[lay.mean()];
         let mut kl = -0.5 * lay.m as f64;
         for (r, g) in lay.mean().zip(&g_mean) {
             kl += 0.5 * p[r] * p[r];
             grad[r] = g - p[r];
         }
-        let _ = mean;
         for k in 0..lay.m {
             for l in 0..=k {
                 let idx = lay.s(k, l);
@@ -404,9 +402,10 @@ pub fn kmeans_inducing(x: ArrayView2<'_, f64>, m: usize, iterations: usize, rng:
         let total: f64 = d2.iter().sum();
         let next = if total > 0.0 {
             let mut u = rng.random::<f64>() * total;
-            let mut pick = n - 1;
+            // Rounding can run past the end: fall back to the last state not yet a centre.
+            let mut pick = d2.iter().rposition(|v| *v > 0.0).unwrap_or(n - 1);
             for (i, v) in d2.iter().enumerate() {
-                if u < *v {
+                if *v > 0.0 && u < *v {
                     pick = i;
                     break;
                 }
