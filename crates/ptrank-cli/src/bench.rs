@@ -84,6 +84,9 @@ pub struct SparseBenchArgs {
     /// Most optimisation steps.
     #[arg(long)]
     pub max_iterations: Option<usize>,
+    /// Relative tolerance of the convergence check (0: run all iterations).
+    #[arg(long)]
+    pub tolerance: Option<f64>,
     /// Also fit dense GP-PTR on the same comparisons and report the agreement (N ≤ 2000).
     #[arg(long)]
     pub compare_dense: bool,
@@ -179,6 +182,9 @@ fn run_sparse(args: &SparseBenchArgs) -> Result<()> {
     if let Some(it) = args.max_iterations {
         config.sparse.max_iterations = it;
     }
+    if let Some(t) = args.tolerance {
+        config.sparse.tolerance = t;
+    }
     let start = Instant::now();
     let model = config.fit_comparisons(&demos, &comparisons, &mut rng, &mut ptrank_core::Silent)?;
     let fit_s = start.elapsed().as_secs_f64();
@@ -215,6 +221,11 @@ fn run_sparse(args: &SparseBenchArgs) -> Result<()> {
         spearman_vs_dense: rho_dense,
     };
     std::fs::create_dir_all(&args.out).with_context(|| format!("{}: cannot create", args.out.display()))?;
+    let mut out = String::from("reward\n");
+    for v in &mean {
+        out.push_str(&format!("{v}\n"));
+    }
+    write_text(&args.out.join("rewards.csv"), &out)?;
     write_text(&args.out.join("timing.json"), &serde_json::to_string_pretty(&timing)?)?;
     println!("{}", serde_json::to_string(&timing)?);
     Ok(())

@@ -25,9 +25,10 @@ use crate::mlp::{Mlp, MlpAdam};
 
 /// T-REX settings.
 ///
-/// The network and optimiser follow the PTR paper's Table 5 for its T-REX comparisons (two
-/// hidden layers of 32, AdamW at 1e-4, batch 64); the snippet pairs, their lengths and the
-/// number of steps are ours, sized for short grid-world demonstrations.
+/// The network and training follow the PTR paper's Table 5 for its T-REX comparisons (two
+/// hidden layers of 32, AdamW at 1e-4, batch 64, 1000 epochs); the number of snippet pairs and
+/// their lengths are ours, sized for short grid-world demonstrations (T-REX's own Atari
+/// setting draws 6000 pairs of 50–100 frames, longer than our demonstrations).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TrexConfig {
@@ -59,7 +60,7 @@ impl Default for TrexConfig {
             snippet_min: 1,
             snippet_max: 50,
             batch: 64,
-            epochs: 100,
+            epochs: 1000,
         }
     }
 }
