@@ -147,38 +147,29 @@ impl GpPtrConfig {
             Inference::Inducing => true,
             Inference::Auto => unique > DENSE_STATE_LIMIT,
         };
-        let tail_mean = |trace: &[f64]| {
+        let report = |n: usize, trace: &[f64], converged: bool, log_l: f64, inducing_points: Option<usize>| {
             let tail = &trace[trace.len().saturating_sub(100)..];
-            tail.iter().sum::<f64>() / tail.len().max(1) as f64
+            FitReport {
+                frames: demos.total_frames(),
+                unique_states: n,
+                comparisons: comparisons.len(),
+                iterations: trace.len(),
+                converged,
+                final_elbo: tail.iter().sum::<f64>() / tail.len().max(1) as f64,
+                lengthscale: log_l.exp(),
+                inducing_points,
+            }
         };
         let (predictor, report) = if inducing {
             let problem = PtrProblem::without_distances(states.view(), &rows)?;
-            let posterior = fit_sparse(&problem, &self.priors, &self.sparse, rng, observer)?;
-            let report = FitReport {
-                frames: demos.total_frames(),
-                unique_states: problem.n(),
-                comparisons: comparisons.len(),
-                iterations: posterior.elbo_trace.len(),
-                converged: posterior.converged,
-                final_elbo: tail_mean(&posterior.elbo_trace),
-                lengthscale: posterior.log_lengthscale.0.exp(),
-                inducing_points: Some(posterior.z.nrows()),
-            };
-            (Predictor::Sparse(SparsePredictor::new(posterior, self.sparse.jitter)?), report)
+            let q = fit_sparse(&problem, &self.priors, &self.sparse, rng, observer)?;
+            let r = report(problem.n(), &q.elbo_trace, q.converged, q.log_lengthscale.0, Some(q.z.nrows()));
+            (Predictor::Sparse(SparsePredictor::new(q, self.sparse.jitter)?), r)
         } else {
             let problem = PtrProblem::new(states.view(), &rows)?;
-            let posterior = fit_ptr(&problem, &self.priors, &self.advi, rng, observer)?;
-            let report = FitReport {
-                frames: demos.total_frames(),
-                unique_states: problem.n(),
-                comparisons: comparisons.len(),
-                iterations: posterior.elbo_trace.len(),
-                converged: posterior.converged,
-                final_elbo: tail_mean(&posterior.elbo_trace),
-                lengthscale: posterior.log_lengthscale.0.exp(),
-                inducing_points: None,
-            };
-            (Predictor::Dense(PtrPredictor::new(posterior)?), report)
+            let q = fit_ptr(&problem, &self.priors, &self.advi, rng, observer)?;
+            let r = report(problem.n(), &q.elbo_trace, q.converged, q.log_lengthscale.0, None);
+            (Predictor::Dense(PtrPredictor::new(q)?), r)
         };
         Ok(GpPtr { config: self.clone(), obs_shape: demos.obs_shape().to_vec(), predictor, report })
     }

@@ -150,23 +150,59 @@ pub fn fit_ptr(
     }
     let elbo = PtrElbo::new(problem, *priors, config.quadrature_nodes);
     let n = problem.n();
-    let mut params = initial_params(config.family, n, priors);
+    let params = initial_params(config.family, n, priors);
     let probes = if n <= 2 * config.trace_probes { 0 } else { config.trace_probes };
-    let mut opt = Optimizer::new(config.optimizer, config.learning_rate, params.len());
-    let mut trace = Vec::with_capacity(config.max_iterations.min(100_000));
+    let schedule = Schedule {
+        optimizer: config.optimizer,
+        learning_rate: config.learning_rate,
+        max_iterations: config.max_iterations,
+        window: config.window,
+        tolerance: config.tolerance,
+        label: "ADVI",
+    };
+    let (final_params, trace, converged) = stochastic_ascent(params, &schedule, observer, |params| {
+        let eps = elbo.draw_eps(config.family, config.mc_samples, probes, rng);
+        match config.family {
+            Family::MeanField => elbo.mean_field(params, &eps),
+            Family::FullRank => elbo.full_rank(params, &eps),
+        }
+    })?;
+    Ok(posterior_from(problem, priors, config.family, &final_params, trace, converged))
+}
+
+/// How [`stochastic_ascent`] steps and when it stops.
+pub(crate) struct Schedule {
+    pub(crate) optimizer: OptimizerKind,
+    pub(crate) learning_rate: f64,
+    pub(crate) max_iterations: usize,
+    pub(crate) window: usize,
+    pub(crate) tolerance: f64,
+    /// Name of the fit in the final report line.
+    pub(crate) label: &'static str,
+}
+
+/// Maximises a stochastic objective from `params`: `step` returns an estimate and its gradient
+/// at the current parameters. Reports progress, stops on the noise-aware convergence check
+/// (see [`WindowStats::flat_after`]), and returns the Polyak average of the last complete
+/// window (the last iterate for fits shorter than one window), the estimate at every step, and
+/// whether the check stopped it.
+pub(crate) fn stochastic_ascent(
+    mut params: Vec<f64>,
+    schedule: &Schedule,
+    observer: &mut dyn Observer,
+    mut step: impl FnMut(&[f64]) -> Result<(f64, Vec<f64>)>,
+) -> Result<(Vec<f64>, Vec<f64>, bool)> {
+    let mut opt = Optimizer::new(schedule.optimizer, schedule.learning_rate, params.len());
+    let mut trace = Vec::with_capacity(schedule.max_iterations.min(100_000));
     let mut window_sum = vec![0.0; params.len()];
     let mut window_count = 0usize;
     let mut last_avg = params.clone();
     let mut prev_window: Option<WindowStats> = None;
     let mut flat_windows = 0usize;
     let mut converged = false;
-    let report_every = (config.max_iterations / 200).max(1);
-    for it in 0..config.max_iterations {
-        let eps = elbo.draw_eps(config.family, config.mc_samples, probes, rng);
-        let (value, grad) = match config.family {
-            Family::MeanField => elbo.mean_field(&params, &eps)?,
-            Family::FullRank => elbo.full_rank(&params, &eps)?,
-        };
+    let report_every = (schedule.max_iterations / 200).max(1);
+    for it in 0..schedule.max_iterations {
+        let (value, grad) = step(&params)?;
         if !value.is_finite() || grad.iter().any(|g| !g.is_finite()) {
             return Err(Error::Diverged(format!(
                 "the ELBO became non-finite at iteration {it}; try a smaller learning_rate"
@@ -178,14 +214,14 @@ pub fn fit_ptr(
             *s += p;
         }
         window_count += 1;
-        if window_count == config.window {
+        if window_count == schedule.window {
             last_avg = window_sum.iter().map(|s| s / window_count as f64).collect();
             window_sum.iter_mut().for_each(|s| *s = 0.0);
             window_count = 0;
-            let stats = WindowStats::of(&trace[trace.len() - config.window..]);
+            let stats = WindowStats::of(&trace[trace.len() - schedule.window..]);
             if let Some(prev) = prev_window
-                && config.tolerance > 0.0
-                && stats.flat_after(&prev, config.tolerance)
+                && schedule.tolerance > 0.0
+                && stats.flat_after(&prev, schedule.tolerance)
             {
                 flat_windows += 1;
             } else {
@@ -196,7 +232,7 @@ pub fn fit_ptr(
         }
         let stop = if it % report_every == 0 || converged {
             let values = [("elbo", value)];
-            observer.observe(&Progress { iteration: it + 1, total: config.max_iterations, values: &values })
+            observer.observe(&Progress { iteration: it + 1, total: schedule.max_iterations, values: &values })
         } else {
             Control::Continue
         };
@@ -204,16 +240,15 @@ pub fn fit_ptr(
             break;
         }
     }
-    // Polyak average of the last complete window; a fit shorter than one window keeps its
-    // last iterate.
-    let final_params = if trace.len() >= config.window { last_avg } else { params };
+    let final_params = if trace.len() >= schedule.window { last_avg } else { params };
     observer.finish(&format!(
-        "ADVI {} after {} iterations, ELBO {:.3}",
+        "{} {} after {} iterations, ELBO {:.3}",
+        schedule.label,
         if converged { "converged" } else { "stopped" },
         trace.len(),
         trace.last().copied().unwrap_or(f64::NAN)
     ));
-    Ok(posterior_from(problem, priors, config.family, &final_params, trace, converged))
+    Ok((final_params, trace, converged))
 }
 
 /// Mean and variance of the ELBO estimates of one convergence window.

@@ -37,14 +37,14 @@ use rand::{Rng, RngExt};
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
-use super::fit::WindowStats;
+use super::fit::{Schedule, stochastic_ascent};
 use super::model::{PtrPriors, PtrProblem};
 use crate::kernel::Kernel;
 use crate::linalg::Cholesky;
-use crate::optim::{Optimizer, OptimizerKind};
+use crate::optim::OptimizerKind;
 use crate::quadrature::GaussHermite;
 use crate::{Error, Result};
-use ptrank_core::{Control, Observer, Progress};
+use ptrank_core::Observer;
 
 /// Settings of the inducing-point fit.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -202,18 +202,7 @@ impl<'a> SparseElbo<'a> {
     }
 
     fn kzz_chol(&self, ul: f64) -> Result<Cholesky> {
-        let k = self.kernel(ul);
-        let m = self.z.nrows();
-        let mut kzz = Mat::<f64>::zeros(m, m);
-        for i in 0..m {
-            for j in 0..=i {
-                let v = k.eval(sq_dist(self.z.row(i), self.z.row(j)).sqrt());
-                kzz[(i, j)] = v;
-                kzz[(j, i)] = v;
-            }
-            kzz[(i, i)] += self.jitter;
-        }
-        Cholesky::new(&kzz, "the inducing covariance K_zz")
+        kzz_cholesky(&self.z, self.kernel(ul), self.jitter)
     }
 
     /// `S` as a dense lower-triangular matrix.
@@ -389,6 +378,21 @@ impl<'a> SparseElbo<'a> {
     }
 }
 
+/// The Cholesky factor of `K_zz + jitter·I`.
+fn kzz_cholesky(z: &Array2<f64>, k: Kernel, jitter: f64) -> Result<Cholesky> {
+    let m = z.nrows();
+    let mut kzz = Mat::<f64>::zeros(m, m);
+    for i in 0..m {
+        for j in 0..=i {
+            let v = k.eval(sq_dist(z.row(i), z.row(j)).sqrt());
+            kzz[(i, j)] = v;
+            kzz[(j, i)] = v;
+        }
+        kzz[(i, i)] += jitter;
+    }
+    Cholesky::new(&kzz, "the inducing covariance K_zz")
+}
+
 /// Inducing inputs: k-means++ seeding then Lloyd iterations on the rows of `x` (seeded).
 pub fn kmeans_inducing(x: ArrayView2<'_, f64>, m: usize, iterations: usize, rng: &mut dyn Rng) -> Array2<f64> {
     let n = x.nrows();
@@ -478,57 +482,19 @@ pub fn fit_sparse(
     }
     let z = kmeans_inducing(problem.x.view(), config.inducing, config.kmeans_iterations, rng);
     let elbo = SparseElbo::new(problem, *priors, z, config.quadrature_nodes, config.jitter);
-    let mut params = elbo.initial();
-    let mut opt = Optimizer::new(OptimizerKind::Adam, config.learning_rate, params.len());
     let batch = config.batch.min(problem.pairs.len().max(1));
-    let mut trace = Vec::new();
-    let mut window_sum = vec![0.0; params.len()];
-    let mut count = 0usize;
-    let mut last_avg = params.clone();
-    let (mut prev, mut flat, mut converged) = (None::<WindowStats>, 0usize, false);
-    let report_every = (config.max_iterations / 200).max(1);
-    for it in 0..config.max_iterations {
+    let schedule = Schedule {
+        optimizer: OptimizerKind::Adam,
+        learning_rate: config.learning_rate,
+        max_iterations: config.max_iterations,
+        window: config.window,
+        tolerance: config.tolerance,
+        label: "inducing-point ADVI",
+    };
+    let (p, trace, converged) = stochastic_ascent(elbo.initial(), &schedule, observer, |params| {
         let d = elbo.draw(batch, rng);
-        let (value, grad) = elbo.eval(&params, &d)?;
-        if !value.is_finite() || grad.iter().any(|g| !g.is_finite()) {
-            return Err(Error::Diverged(format!(
-                "the sparse ELBO became non-finite at step {it}; try a smaller learning_rate"
-            )));
-        }
-        trace.push(value);
-        opt.step(&mut params, &grad);
-        for (s, p) in window_sum.iter_mut().zip(&params) {
-            *s += p;
-        }
-        count += 1;
-        if count == config.window {
-            last_avg = window_sum.iter().map(|s| s / count as f64).collect();
-            window_sum.iter_mut().for_each(|s| *s = 0.0);
-            count = 0;
-            let stats = WindowStats::of(&trace[trace.len() - config.window..]);
-            flat = match &prev {
-                Some(p) if config.tolerance > 0.0 && stats.flat_after(p, config.tolerance) => flat + 1,
-                _ => 0,
-            };
-            converged = flat >= 2;
-            prev = Some(stats);
-        }
-        let stop = if it % report_every == 0 || converged {
-            observer.observe(&Progress { iteration: it + 1, total: config.max_iterations, values: &[("elbo", value)] })
-        } else {
-            Control::Continue
-        };
-        if converged || stop == Control::Stop {
-            break;
-        }
-    }
-    let p = if trace.len() >= config.window { last_avg } else { params };
-    observer.finish(&format!(
-        "sparse ADVI {} after {} steps, ELBO {:.3}",
-        if converged { "converged" } else { "stopped" },
-        trace.len(),
-        trace.last().copied().unwrap_or(f64::NAN)
-    ));
+        elbo.eval(params, &d)
+    })?;
     let lay = elbo.lay;
     let s = elbo.s_matrix(&p);
     Ok(SparsePosterior {
@@ -556,15 +522,7 @@ impl SparsePredictor {
     /// Prepares the Cholesky of `K_zz`.
     pub fn new(post: SparsePosterior, jitter: f64) -> Result<Self> {
         let k = Kernel { kind: post.priors.kernel, log_lengthscale: post.log_lengthscale.0, log_variance: 0.0 };
-        let m = post.z.nrows();
-        let mut kzz = Mat::<f64>::zeros(m, m);
-        for i in 0..m {
-            for j in 0..m {
-                kzz[(i, j)] = k.eval(sq_dist(post.z.row(i), post.z.row(j)).sqrt());
-            }
-            kzz[(i, i)] += jitter;
-        }
-        let chol = Cholesky::new(&kzz, "the inducing covariance K_zz")?;
+        let chol = kzz_cholesky(&post.z, k, jitter)?;
         Ok(Self { post, chol, jitter })
     }
 
