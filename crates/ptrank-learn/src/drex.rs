@@ -17,7 +17,8 @@ use crate::mlp::{Mlp, MlpAdam};
 use crate::trex::{Standardizer, Trex, TrexConfig};
 
 /// D-REX settings. The noise schedule is the paper's, ε ∈ {1.0, 0.75, 0.5, 0.25, 0.02}; five
-/// rollouts per level, each as long as the longest demonstration, from the demonstrations' starts.
+/// rollouts per level, each as long as the longest demonstration, from the demonstrations'
+/// starts (cycling through all of them across the levels).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct DrexConfig {
@@ -116,9 +117,10 @@ impl DrexConfig {
         let len = paths.iter().map(Vec::len).max().unwrap_or(2).max(2);
         let mut trajs = Vec::new();
         let mut scores = Vec::new();
-        for &eps in &self.noise {
+        for (level, &eps) in self.noise.iter().enumerate() {
             for k in 0..self.rollouts {
-                let mut c = paths[k % paths.len()][0];
+                // Starts cycle through every demonstration's start across the levels.
+                let mut c = paths[(level * self.rollouts + k) % paths.len()][0];
                 let mut cells = vec![c];
                 while cells.len() < len {
                     let a = if rng.random_bool(eps) {
