@@ -89,9 +89,76 @@ impl GridWorld {
     }
 }
 
+impl crate::check::Environment for GridWorld {
+    type State = Cell;
+    type Action = GridAction;
+
+    /// A uniformly random cell.
+    fn reset(&self, rng: &mut dyn Rng) -> Cell {
+        self.random_cell(rng)
+    }
+
+    fn actions(&self) -> Vec<GridAction> {
+        GridAction::ALL.to_vec()
+    }
+
+    /// Deterministic move; the reward is the true reward of the cell entered; the episode ends
+    /// at the goal.
+    fn step(&self, state: &Cell, action: GridAction) -> (Cell, f64, bool) {
+        let next = GridWorld::step(self, *state, action);
+        (next, self.reward(next), next == self.goal)
+    }
+
+    fn observe(&self, state: &Cell) -> Vec<f32> {
+        Self::observe(*state).to_vec()
+    }
+
+    fn obs_dim(&self) -> usize {
+        2
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn grid_world_passes_the_environment_checker() {
+        let mut rng = ptrank_core::rng_from_seed(3);
+        for size in [2, 5, 10] {
+            let w = GridWorld::random(size, &mut rng);
+            crate::check::check_environment(&w, 7).unwrap();
+        }
+    }
+
+    #[test]
+    fn the_checker_catches_a_broken_environment() {
+        /// Rewards become NaN far from the goal.
+        struct Broken(GridWorld);
+        impl crate::check::Environment for Broken {
+            type State = Cell;
+            type Action = GridAction;
+            fn reset(&self, rng: &mut dyn Rng) -> Cell {
+                self.0.random_cell(rng)
+            }
+            fn actions(&self) -> Vec<GridAction> {
+                GridAction::ALL.to_vec()
+            }
+            fn step(&self, s: &Cell, a: GridAction) -> (Cell, f64, bool) {
+                let n = self.0.step(*s, a);
+                (n, if n.0 > 3 { f64::NAN } else { 0.0 }, false)
+            }
+            fn observe(&self, s: &Cell) -> Vec<f32> {
+                GridWorld::observe(*s).to_vec()
+            }
+            fn obs_dim(&self) -> usize {
+                2
+            }
+        }
+        let w = GridWorld { size: 8, goal: (0, 0), peak: 1.0, width: 1.0 };
+        let err = crate::check::check_environment(&Broken(w), 1).unwrap_err();
+        assert!(err.contains("not finite"), "{err}");
+    }
 
     #[test]
     fn walls_clamp_and_moves_are_unit_steps() {

@@ -1,8 +1,9 @@
 //! # ptrank-envs
 //!
-//! Environments where demonstrations are made and policies act. For now: [`GridWorld`], the
-//! paper's Gaussian-attractor grid world (sections "Grid world — optimal demonstrations" and
-//! "— exploratory demonstrations").
+//! Environments where demonstrations are made and policies act, behind one [`Environment`]
+//! interface that [`check_environment`] verifies. For now: [`GridWorld`], the paper's
+//! Gaussian-attractor grid world (sections "Grid world — optimal demonstrations" and
+//! "— exploratory demonstrations"): 10 × 10 cells by default in the study, peak 1, width 1.5.
 //!
 //! ```
 //! use ptrank_envs::{GridAction, GridWorld};
@@ -14,6 +15,8 @@
 //! assert!(world.reward(world.goal) >= world.reward(next));
 //! ```
 
+pub mod check;
 pub mod grid;
 
+pub use check::{Environment, check_environment};
 pub use grid::{Cell, GridAction, GridWorld};
