@@ -729,6 +729,31 @@ mod tests {
     }
 
     #[test]
+    fn every_learned_method_recovers_the_goal_on_an_easy_case() {
+        // Optimal demonstrations from the four corners and the middle of an 8 × 8 grid.
+        let study = GridStudy { size: 8, demonstrator: Demonstrator::Optimal, ..GridStudy::default() };
+        let world = GridWorld { size: 8, goal: (5, 2), peak: 1.0, width: 1.5 };
+        let mut rng = rng_from_seed(11);
+        let paths: Vec<Vec<Cell>> = [(0, 0), (7, 7), (0, 7), (7, 0), (3, 5)]
+            .iter()
+            .map(|&s| optimal_demonstration(&world, s, &mut rng))
+            .collect();
+        let cells = world.cells();
+        for m in [Method::GpPtr, Method::GpMeIrl, Method::GpLtr, Method::Trex, Method::Drex] {
+            let r = study.reward_map(m, &world, &paths, &mut rng_from_seed(5)).unwrap();
+            let goal = r[grid_index(&world, world.goal)];
+            let above = r.iter().filter(|v| **v > goal).count();
+            let best = cells[(0..r.len()).fold(0, |b, i| if r[i] > r[b] { i } else { b })];
+            let off = best.0.abs_diff(world.goal.0) + best.1.abs_diff(world.goal.1);
+            // Measured: GP-PTR and GP-LTR peak at the goal; GP-ME-IRL and D-REX 2 moves off, T-REX 3
+            // (length ranking makes the whole shortest demonstration good). The bar — peak within
+            // 3 moves, goal in the top quarter of cells — is one a random reward fails.
+            assert!(off <= 3, "{}: reward peaks at {best:?}, {off} moves from the goal", m.name());
+            assert!(above < cells.len() / 4, "{}: {above} cells score above the goal", m.name());
+        }
+    }
+
+    #[test]
     fn explorer_visits_more_cells_than_the_optimal_demonstrator() {
         let (mut explored, mut direct) = (0, 0);
         for env in 0..4 {

@@ -46,6 +46,8 @@ pub struct GpMeIrlConfig {
     pub learning_rate: f64,
     /// Optimisation steps.
     pub iterations: usize,
+    /// Give the MDP a *stay* action (Levine et al.'s grid worlds have one).
+    pub stay_action: bool,
 }
 
 impl Default for GpMeIrlConfig {
@@ -57,6 +59,7 @@ impl Default for GpMeIrlConfig {
             noise: 1e-2,
             learning_rate: 0.05,
             iterations: 500,
+            stay_action: true,
         }
     }
 }
@@ -123,7 +126,7 @@ impl GpMeIrlConfig {
 
     fn problem(&self, demos: &Demonstrations) -> Result<Problem> {
         let world = GridWorld { size: self.grid_size, goal: (0, 0), peak: 1.0, width: 1.0 };
-        let mdp = TabularMdp::grid(&world);
+        let mdp = if self.stay_action { TabularMdp::grid_with_stay(&world) } else { TabularMdp::grid(&world) };
         let features = GridWorld::observe_all(&world.cells()).mapv(f64::from);
         let paths: Vec<Vec<usize>> = crate::grid::grid_walks(demos, self.grid_size)?
             .iter()

@@ -37,6 +37,19 @@ impl TabularMdp {
         Self { n_states: cells.len(), n_actions, next }
     }
 
+    /// The grid world with a fifth action, *stay* (last), as in the grid worlds of the IRL
+    /// literature (Levine et al.'s objectworld); max-ent IRL can then explain an agent that
+    /// keeps to a cell.
+    pub fn grid_with_stay(world: &GridWorld) -> Self {
+        let four = Self::grid(world);
+        let mut next = Vec::with_capacity(four.n_states * 5);
+        for s in 0..four.n_states {
+            next.extend_from_slice(&four.next[s * 4..s * 4 + 4]);
+            next.push(s);
+        }
+        Self { n_states: four.n_states, n_actions: 5, next }
+    }
+
     /// The successor of `s` under `a`.
     pub fn step(&self, s: usize, a: usize) -> usize {
         self.next[s * self.n_actions + a]
