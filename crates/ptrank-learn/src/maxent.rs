@@ -151,6 +151,15 @@ impl GpMeIrlConfig {
         Ok(Problem { mdp, features, inducing, paths, counts, horizon })
     }
 
+    /// The Cholesky factor of `K_uu` plus the fixed noise on its diagonal.
+    fn kuu_cholesky(&self, kuu: &Array2<f64>) -> Result<Cholesky> {
+        let mut k = ptrank_gp::linalg::to_faer(kuu.view());
+        for i in 0..kuu.nrows() {
+            k[(i, i)] += self.noise;
+        }
+        Cholesky::new(&k, "the GP-ME-IRL inducing covariance").map_err(Error::from)
+    }
+
     /// The log posterior and its gradient in `[u…, log l, log β]`.
     fn objective(&self, p: &Problem, params: &[f64]) -> Result<(f64, Vec<f64>)> {
         let m = p.inducing.nrows();
@@ -162,11 +171,7 @@ impl GpMeIrlConfig {
         let dkuu = rbf_dlog_l(p.inducing.view(), p.inducing.view(), l, &kuu_f);
         let kru = rbf_cross(p.features.view(), p.inducing.view(), l, beta);
         let dkru = rbf_dlog_l(p.features.view(), p.inducing.view(), l, &kru);
-        let mut kuu = ptrank_gp::linalg::to_faer(kuu_f.view());
-        for i in 0..m {
-            kuu[(i, i)] += self.noise;
-        }
-        let chol = Cholesky::new(&kuu, "the GP-ME-IRL inducing covariance").map_err(Error::from)?;
+        let chol = self.kuu_cholesky(&kuu_f)?;
         let a = Array1::from(chol.solve_vec(u));
         let r = kru.dot(&a);
         // Max-ent likelihood and its gradient in r.
@@ -241,11 +246,7 @@ impl RewardLearner for GpMeIrlConfig {
             opt.step(&mut params, &grad);
         }
         let (l, beta) = (params[m].exp(), params[m + 1].exp());
-        let mut kuu = ptrank_gp::linalg::to_faer(rbf_cross(p.inducing.view(), p.inducing.view(), l, beta).view());
-        for i in 0..m {
-            kuu[(i, i)] += self.noise;
-        }
-        let chol = Cholesky::new(&kuu, "the GP-ME-IRL inducing covariance").map_err(Error::from)?;
+        let chol = self.kuu_cholesky(&rbf_cross(p.inducing.view(), p.inducing.view(), l, beta))?;
         let weights = Array1::from(chol.solve_vec(&params[..m]));
         Ok(GpMeIrl { inducing: p.inducing, weights, lengthscale: l, amplitude: beta, trace })
     }

@@ -279,15 +279,21 @@ impl WindowStats {
     }
 }
 
-fn initial_params(family: Family, n: usize, priors: &PtrPriors) -> Vec<f64> {
-    // Start at the prior mode of l (Gamma(α, β): (α − 1)/β, or the mean when α ≤ 1), noise 1
-    // (the HalfCauchy(1) median), rewards 0 with sd 0.5, hyperparameter sds 0.1.
-    let l0 = match priors.lengthscale {
+/// Where the length scale starts: the prior's mode (Gamma(α, β): (α − 1)/β, or its mean when
+/// α ≤ 1).
+pub(crate) fn lengthscale_start(prior: crate::Prior) -> f64 {
+    match prior {
         crate::Prior::Gamma { shape, rate } if shape > 1.0 => (shape - 1.0) / rate,
         crate::Prior::Gamma { shape, rate } => shape / rate,
         crate::Prior::HalfCauchy { scale } => scale,
         crate::Prior::Normal { mean, .. } => mean.abs().max(1e-3),
-    };
+    }
+}
+
+fn initial_params(family: Family, n: usize, priors: &PtrPriors) -> Vec<f64> {
+    // Start at the prior mode of l (Gamma(α, β): (α − 1)/β, or the mean when α ≤ 1), noise 1
+    // (the HalfCauchy(1) median), rewards 0 with sd 0.5, hyperparameter sds 0.1.
+    let l0 = lengthscale_start(priors.lengthscale);
     let s0 = match priors.noise {
         crate::Prior::HalfCauchy { scale } => scale,
         crate::Prior::Gamma { shape, rate } => shape / rate,

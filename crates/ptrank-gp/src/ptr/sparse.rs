@@ -37,7 +37,7 @@ use rand::{Rng, RngExt};
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
-use super::fit::{Schedule, stochastic_ascent};
+use super::fit::{Schedule, lengthscale_start, stochastic_ascent};
 use super::model::{PtrPriors, PtrProblem};
 use crate::kernel::Kernel;
 use crate::linalg::Cholesky;
@@ -360,13 +360,7 @@ impl<'a> SparseElbo<'a> {
     fn initial(&self) -> Vec<f64> {
         let lay = self.lay;
         let mut p = vec![0.0; lay.len()];
-        let l0 = match self.priors.lengthscale {
-            crate::Prior::Gamma { shape, rate } if shape > 1.0 => (shape - 1.0) / rate,
-            crate::Prior::Gamma { shape, rate } => shape / rate,
-            crate::Prior::HalfCauchy { scale } => scale,
-            crate::Prior::Normal { mean, .. } => mean.abs().max(1e-3),
-        };
-        p[Layout::M_L] = l0.ln();
+        p[Layout::M_L] = lengthscale_start(self.priors.lengthscale).ln();
         p[Layout::W_L] = 0.1f64.ln();
         for k in 0..lay.m {
             p[lay.s(k, k)] = 0.1f64.ln();
