@@ -1,0 +1,244 @@
+//! Properties of the nets, losses and the training loop.
+
+use burn::module::Module;
+use burn::tensor::{Tensor, TensorData};
+use ndarray::Array2;
+use ptrank_core::{Control, Observer, Progress, Silent};
+use ptrank_nn::data::{ImageSet, PairIndex, StateSet};
+use ptrank_nn::loss::{pairwise_bce, vae_terms};
+use ptrank_nn::objectives::{Frames, ImagePairs, StatePairs};
+use ptrank_nn::train::{Checkpointing, OptimizerKind, TrainConfig, train};
+use ptrank_nn::{
+    Compute, ConvVae, ConvVaeConfig, ImageRewardNet, RewardMlp, RewardMlpConfig, RunningNorm, params, saliency,
+};
+
+fn small_vae() -> ConvVaeConfig {
+    ConvVaeConfig { image_size: 32, latent: 4, dense: 64, reward_hidden: 16 }
+}
+
+fn config(epochs: usize, batch: usize, lr: f64) -> TrainConfig {
+    TrainConfig { epochs, batch, learning_rate: lr, optimizer: OptimizerKind::Adam, weight_decay: 0.0, epsilon: 1e-8 }
+}
+
+/// A Gaussian blob at (row, col) on a side×side frame.
+fn blob(side: usize, row: f32, col: f32) -> Vec<f32> {
+    (0..side * side)
+        .map(|i| {
+            let (r, c) = ((i / side) as f32, (i % side) as f32);
+            0.1 + 0.8 * (-((r - row).powi(2) + (c - col).powi(2)) / 8.0).exp()
+        })
+        .collect()
+}
+
+fn to_f64(t: Tensor<1>) -> Vec<f64> {
+    t.try_into_vec_as::<f32>().unwrap().into_iter().map(f64::from).collect()
+}
+
+#[test]
+fn running_norm_pools_mean_and_population_variance() {
+    let ad = Compute::Cpu.training_device().unwrap();
+    let norm = RunningNorm::new(2, &ad);
+    let rows: Vec<[f32; 2]> = (0..10).map(|i| [i as f32, (i * i) as f32 * 0.5 - 3.0]).collect();
+    for chunk in rows.chunks(3) {
+        let v: Vec<f32> = chunk.iter().flatten().copied().collect();
+        let _ = norm.forward(Tensor::from_data(TensorData::new(v, [chunk.len(), 2]), &ad));
+    }
+    let norm = norm.valid();
+    for f in 0..2 {
+        let xs: Vec<f64> = rows.iter().map(|r| f64::from(r[f])).collect();
+        let mean = xs.iter().sum::<f64>() / 10.0;
+        let var = xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / 10.0;
+        let got_mean = to_f64(norm.mean.value())[f];
+        let got_var = to_f64(norm.var.value())[f];
+        assert!((got_mean - mean).abs() < 1e-4 * (1.0 + mean.abs()), "mean {got_mean} vs {mean}");
+        assert!((got_var - var).abs() < 1e-4 * (1.0 + var), "var {got_var} vs {var}");
+    }
+    assert_eq!(to_f64(norm.count.value()), vec![10.0]);
+    // In inference the statistics standardise and stay fixed.
+    let plain = Compute::Cpu.device().unwrap();
+    let out = norm.forward(Tensor::from_data(TensorData::new(vec![4.5f32, 0.0], [1, 2]), &plain));
+    assert!(to_f64(out.sum())[0].is_finite());
+    let out =
+        to_f64(norm.forward(Tensor::from_data(TensorData::new(vec![4.5f32, 0.0], [1, 2]), &plain)).flatten::<1>(0, 1));
+    assert!(out[0].abs() < 1e-4, "the mean maps to 0, got {}", out[0]);
+    assert_eq!(to_f64(norm.count.value()), vec![10.0]);
+}
+
+#[test]
+fn losses_agree_with_closed_forms() {
+    let d = Compute::Cpu.device().unwrap();
+    let t = |v: Vec<f32>| Tensor::<1>::from_data(TensorData::new(v.clone(), [v.len()]), &d);
+    let (r1, r2, g) = (vec![0.3f32, -1.0, 40.0], vec![1.0f32, -2.0, -40.0], vec![1.0f32, 0.0, 0.0]);
+    let got = to_f64(pairwise_bce(t(r1.clone()), t(r2.clone()), t(g.clone())))[0];
+    let want: f64 = (0..3)
+        .map(|i| {
+            let p = 1.0 / (1.0 + (-(f64::from(r2[i]) - f64::from(r1[i]))).exp());
+            -(f64::from(g[i]) * p.ln() + (1.0 - f64::from(g[i])) * (1.0 - p).ln())
+        })
+        .sum::<f64>()
+        / 3.0;
+    assert!((got - want).abs() < 1e-5, "{got} vs {want}");
+    // One 1×1×2×2 image: BCE summed over pixels; KL of N(μ, σ²) to N(0, 1).
+    let logits = Tensor::<4>::from_data(TensorData::new(vec![0.5f32, -1.0, 2.0, 0.0], [1, 1, 2, 2]), &d);
+    let target = Tensor::<4>::from_data(TensorData::new(vec![1.0f32, 0.0, 0.25, 0.5], [1, 1, 2, 2]), &d);
+    let mean = Tensor::<2>::from_data(TensorData::new(vec![0.5f32, -1.0], [1, 2]), &d);
+    let log_var = Tensor::<2>::from_data(TensorData::new(vec![0.2f32, -0.4], [1, 2]), &d);
+    let (recon, kl) = vae_terms(logits, target, mean, log_var);
+    let bce = |l: f64, y: f64| {
+        let p = 1.0 / (1.0 + (-l).exp());
+        -(y * p.ln() + (1.0 - y) * (1.0 - p).ln())
+    };
+    let want_recon = bce(0.5, 1.0) + bce(-1.0, 0.0) + bce(2.0, 0.25) + bce(0.0, 0.5);
+    let kl1 = |m: f64, lv: f64| 0.5 * (lv.exp() + m * m - 1.0 - lv);
+    let want_kl = kl1(0.5, 0.2) + kl1(-1.0, -0.4);
+    assert!((to_f64(recon)[0] - want_recon).abs() < 1e-5);
+    assert!((to_f64(kl)[0] - want_kl).abs() < 1e-5);
+}
+
+#[test]
+fn vae_shapes_and_output_range() {
+    let d = Compute::Cpu.device().unwrap();
+    for cfg in [small_vae(), ConvVaeConfig::default()] {
+        let vae = params::seeded(1, &d, |d| ConvVae::new(&cfg, d));
+        let s = cfg.image_size;
+        let x = Tensor::<4>::from_data(TensorData::new(vec![0.5f32; 2 * s * s], [2, 1, s, s]), &d);
+        let (mean, log_var) = vae.encoder.forward(x);
+        assert_eq!(mean.dims(), [2, cfg.latent]);
+        assert_eq!(log_var.dims(), [2, cfg.latent]);
+        let out = burn::tensor::activation::sigmoid(vae.decoder.forward(mean));
+        assert_eq!(out.dims(), [2, 1, s, s]);
+        let v = out.try_into_vec_as::<f32>().unwrap();
+        assert!(v.iter().all(|p| *p > 0.0 && *p < 1.0));
+    }
+    assert!(ConvVaeConfig { image_size: 100, ..ConvVaeConfig::default() }.validate().is_err());
+}
+
+fn blob_frames(n: usize, side: usize) -> Array2<f32> {
+    let rows: Vec<f32> = (0..n)
+        .flat_map(|t| blob(side, side as f32 / 2.0, 4.0 + t as f32 * (side as f32 - 8.0) / (n - 1) as f32))
+        .collect();
+    Array2::from_shape_vec((n, side * side), rows).unwrap()
+}
+
+#[test]
+fn vae_loss_falls_on_a_tiny_image_set() {
+    let ad = Compute::Cpu.training_device().unwrap();
+    let cfg = small_vae();
+    let images = ImageSet::from_rows(blob_frames(16, 32).view(), &[32, 32], 32).unwrap();
+    let objective = Frames { images, seed: 3 };
+    let net = params::seeded(3, &ad, |d| ConvVae::new(&cfg, d));
+    let out = train(&objective, net, &config(40, 8, 1e-3), 3, &Checkpointing::default(), &ad, &mut Silent).unwrap();
+    let (first, last) = (out.epoch_losses[0], *out.epoch_losses.last().unwrap());
+    assert!(last < 0.8 * first, "VAE loss {first} → {last}");
+}
+
+/// Pairs (t1 < t2) within one sequence of `n` frames, g = 1.
+fn later_pairs(frames: &[usize]) -> Vec<PairIndex> {
+    let mut pairs = Vec::new();
+    for (a, &i) in frames.iter().enumerate() {
+        for &j in &frames[a + 1..] {
+            pairs.push(PairIndex { first: i, second: j, g: 1.0 });
+        }
+    }
+    pairs
+}
+
+fn spearman(a: &[f32], b: &[f32]) -> f64 {
+    let x: Vec<f64> = a.iter().map(|v| f64::from(*v)).collect();
+    let y: Vec<f64> = b.iter().map(|v| f64::from(*v)).collect();
+    ptrank_core::metrics::spearman_rho(&x, &y).unwrap()
+}
+
+#[test]
+fn ml_ptr_recovers_a_monotone_reward_on_a_moving_blob() {
+    let ad = Compute::Cpu.training_device().unwrap();
+    let plain = Compute::Cpu.device().unwrap();
+    let n = 30;
+    let images = ImageSet::from_rows(blob_frames(n, 32).view(), &[32, 32], 32).unwrap();
+    let train_frames: Vec<usize> = (0..n).filter(|t| t % 3 != 1).collect();
+    let held_out: Vec<usize> = (0..n).filter(|t| t % 3 == 1).collect();
+    let objective =
+        ImagePairs { images: images.clone(), pairs: later_pairs(&train_frames), ranking_weight: 1.0, seed: 5 };
+    let net = params::seeded(5, &ad, |d| ImageRewardNet::new(&small_vae(), false, d));
+    let out = train(&objective, net, &config(6, 32, 1e-3), 5, &Checkpointing::default(), &ad, &mut Silent).unwrap();
+    let rewards = saliency::image_rewards(&out.net, &images, &plain);
+    let held: Vec<f32> = held_out.iter().map(|&t| rewards[t]).collect();
+    let time: Vec<f32> = held_out.iter().map(|&t| t as f32).collect();
+    let rho = spearman(&held, &time);
+    assert!(rho >= 0.9, "held-out Spearman {rho}");
+    // Saliency: one map per frame, largest where the blob is.
+    let sal = saliency::image_saliency(&out.net, &images, &plain);
+    assert_eq!(sal.len(), n * 32 * 32);
+    assert!(sal.iter().all(|v| v.is_finite() && *v >= 0.0) && sal.iter().any(|v| *v > 0.0));
+}
+
+fn state_problem() -> (StatePairs, usize) {
+    let n = 40;
+    let obs = Array2::from_shape_fn((n, 3), |(t, j)| (t as f32 * 0.1).sin() * j as f32 + t as f32 * 0.05);
+    let frames: Vec<usize> = (0..n).collect();
+    (StatePairs { states: StateSet::from_rows(obs.view()).unwrap(), pairs: later_pairs(&frames) }, n)
+}
+
+fn weights<M: burn::module::Module>(net: &M) -> Vec<(String, Vec<f32>)> {
+    params::export(net).into_iter().map(|(k, a)| (k, a.values)).collect()
+}
+
+#[test]
+fn same_seed_same_weights_and_save_load_same_predictions() {
+    let ad = Compute::Cpu.training_device().unwrap();
+    let plain = Compute::Cpu.device().unwrap();
+    let (objective, _) = state_problem();
+    let run = |seed| {
+        let net = params::seeded(seed, &ad, |d| RewardMlp::new(3, &RewardMlpConfig::default(), d));
+        train(&objective, net, &config(3, 64, 1e-3), seed, &Checkpointing::default(), &ad, &mut Silent).unwrap().net
+    };
+    let (a, b, c) = (run(11), run(11), run(12));
+    assert_eq!(weights(&a), weights(&b));
+    assert_ne!(weights(&a), weights(&c));
+    // Export → import into a fresh net ⇒ the same rewards.
+    let fresh = params::seeded(99, &plain, |d| RewardMlp::new(3, &RewardMlpConfig::default(), d));
+    let loaded = params::import(fresh, params::export(&a), std::path::Path::new("test")).unwrap();
+    let r1 = saliency::state_rewards(&a, &objective.states, &plain);
+    let r2 = saliency::state_rewards(&loaded, &objective.states, &plain);
+    assert_eq!(r1, r2);
+    // A misshapen array is refused with its name.
+    let mut arrays = params::export(&a);
+    arrays.get_mut("fc1.weight").unwrap().shape = vec![2, 32];
+    let fresh = params::seeded(99, &plain, |d| RewardMlp::new(3, &RewardMlpConfig::default(), d));
+    let err = params::import(fresh, arrays, std::path::Path::new("w.safetensors")).unwrap_err().to_string();
+    assert!(err.contains("fc1.weight") && err.contains("w.safetensors"), "{err}");
+}
+
+/// Stops the loop after `at` steps.
+struct StopAt(usize);
+
+impl Observer for StopAt {
+    fn observe(&mut self, p: &Progress<'_>) -> Control {
+        if p.iteration >= self.0 { Control::Stop } else { Control::Continue }
+    }
+}
+
+#[test]
+fn resume_continues_from_the_checkpoint() {
+    let ad = Compute::Cpu.training_device().unwrap();
+    let (objective, _) = state_problem();
+    let cfg = config(4, 64, 1e-3);
+    let fresh = || params::seeded(21, &ad, |d| RewardMlp::new(3, &RewardMlpConfig::default(), d));
+    let straight = train(&objective, fresh(), &cfg, 21, &Checkpointing::default(), &ad, &mut Silent).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let ckpt = Checkpointing { dir: Some(dir.path().join("ckpt")), every: 0, resume: false };
+    let half = train(&objective, fresh(), &cfg, 21, &ckpt, &ad, &mut StopAt(23)).unwrap();
+    assert!(half.stopped_early);
+    assert_eq!(half.steps, 23);
+    let resume = Checkpointing { resume: true, ..ckpt.clone() };
+    // Resumed into a net with other weights: the checkpoint must replace them.
+    let other = params::seeded(77, &ad, |d| RewardMlp::new(3, &RewardMlpConfig::default(), d));
+    let rest = train(&objective, other, &cfg, 21, &resume, &ad, &mut Silent).unwrap();
+    assert_eq!(rest.resumed_from, 23);
+    assert_eq!(rest.steps, straight.steps);
+    assert_eq!(weights(&rest.net), weights(&straight.net));
+    // A checkpoint of another run is refused.
+    let other_cfg = config(4, 32, 1e-3);
+    let err = train(&objective, fresh(), &other_cfg, 21, &resume, &ad, &mut Silent).unwrap_err().to_string();
+    assert!(err.contains("another run"), "{err}");
+}
