@@ -1,5 +1,7 @@
 //! Properties of the nets, losses and the training loop.
 
+#![allow(clippy::unwrap_used)]
+
 use burn::module::Module;
 use burn::tensor::{Tensor, TensorData};
 use ndarray::Array2;
