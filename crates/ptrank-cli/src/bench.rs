@@ -29,6 +29,10 @@ pub enum BenchCommand {
     GpPtrSparse(SparseBenchArgs),
     /// Compare a `bench gp-ptr` output folder with a PyMC output folder.
     Compare(CompareArgs),
+    /// Seconds per ML-PTR-VAE training step (the paper's conv VAE + reward head).
+    MlPtrVae(crate::bench_neural::MlPtrVaeBenchArgs),
+    /// Seconds for ML-PTR training steps on state vectors (the RewardNet).
+    MlPtr(crate::bench_neural::MlPtrBenchArgs),
 }
 
 /// Arguments of `bench gp-ptr`.
@@ -310,7 +314,7 @@ pub fn synthetic_exploratory(total: usize, demos: usize, rng: &mut dyn Rng) -> R
     Ok(Demonstrations::new(trajs)?)
 }
 
-fn peak_rss_mib() -> Option<f64> {
+pub fn peak_rss_mib() -> Option<f64> {
     let status = std::fs::read_to_string("/proc/self/status").ok()?;
     let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
     let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
@@ -465,5 +469,7 @@ pub fn run(cmd: &BenchCommand) -> Result<()> {
         BenchCommand::GpPtr(a) => run_gp_ptr(a),
         BenchCommand::GpPtrSparse(a) => run_sparse(a),
         BenchCommand::Compare(a) => run_compare(a),
+        BenchCommand::MlPtrVae(a) => crate::bench_neural::run_ml_ptr_vae(a),
+        BenchCommand::MlPtr(a) => crate::bench_neural::run_ml_ptr(a),
     }
 }

@@ -26,6 +26,20 @@ pub enum Learner {
     TRex,
     /// Baseline: D-REX, noise-injected behaviour-cloning rollouts in the grid world (see --grid-size).
     DRex,
+    /// Neural PTR: ranking loss on a reward net (RewardNet on states; conv encoder on images).
+    MlPtr,
+    /// Neural PTR on images, trained jointly with the convolutional VAE (the paper's loss).
+    MlPtrVae,
+    /// The convolutional VAE alone: an encoder for the VAE* learners (--encoder).
+    Vae,
+    /// GP-PTR on a pretrained VAE's latent mean (GP-PTR-VAE*).
+    GpPtrVae,
+    /// Baseline: GP-LTR on a VAE latent.
+    LtrVae,
+    /// Baseline: T-REX on a VAE latent, demonstrations ranked by length.
+    TrexVae,
+    /// Baseline: cosine similarity of a frame's latent to the demonstrations' final frames.
+    ServoVae,
 }
 
 /// Fit a reward model to demonstrations.
@@ -61,7 +75,7 @@ pub struct FitArgs {
     /// of frames). Without it, inducing points are used above 2000 unique states.
     #[arg(long)]
     pub inducing: Option<usize>,
-    /// Comparisons per step of the inducing-point fit.
+    /// Comparisons per step (the inducing-point fit and the neural learners; frames for vae).
     #[arg(long)]
     pub batch: Option<usize>,
     /// Keep RGB frames as three channels instead of converting them to gray.
@@ -70,6 +84,9 @@ pub struct FitArgs {
     /// Output model folder (written atomically).
     #[arg(long)]
     pub out: PathBuf,
+    /// Neural learners.
+    #[command(flatten)]
+    pub neural: crate::neural_fit::NeuralArgs,
 }
 
 /// Reads a learner config from TOML.
@@ -90,6 +107,22 @@ pub fn read_toml<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T> {
 pub fn run(args: &FitArgs) -> Result<()> {
     if args.grid_size.is_some() && !matches!(args.learner, Learner::GpMeIrl | Learner::DRex) {
         bail!("--grid-size applies to gp-me-irl and d-rex only");
+    }
+    if crate::neural_fit::handles(args.learner) {
+        return crate::neural_fit::run(args);
+    }
+    let n = &args.neural;
+    if n.epochs.is_some()
+        || n.lr.is_some()
+        || n.image_size.is_some()
+        || n.checkpoint.is_some()
+        || n.resume
+        || n.encoder.is_some()
+        || n.device != "cpu"
+    {
+        bail!(
+            "--epochs, --lr, --image-size, --checkpoint, --resume, --encoder and --device apply to the neural learners"
+        );
     }
     if args.learner != Learner::GpPtr {
         return run_baseline(args);
@@ -210,7 +243,7 @@ fn run_baseline(args: &FitArgs) -> Result<()> {
                 let json = serde_json::to_value(&c)?;
                 (SavedModel::Trex(c.fit(&demos, &mut rng)?, D_REX, json), toml::to_string(&c)?)
             }
-            Learner::GpPtr => unreachable!("handled by run"),
+            _ => unreachable!("handled by run"),
         })
     };
     let (model, toml_text) = fitted().with_context(|| {

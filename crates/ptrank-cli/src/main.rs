@@ -1,11 +1,14 @@
 //! `ptrank`: learn rewards from exploratory demonstrations by probabilistic temporal ranking.
 
 mod bench;
+mod bench_neural;
 mod demo;
 mod fit;
+mod neural_fit;
 mod predict;
 mod progress;
 mod reproduce;
+mod saliency;
 
 use std::process::ExitCode;
 
@@ -30,6 +33,8 @@ enum Command {
     Predict(predict::PredictArgs),
     /// Kendall τ-b and Spearman ρ of predicted rewards against ground truth.
     Evaluate(predict::EvaluateArgs),
+    /// Gradient-of-reward saliency maps over the frames, as PNG (image reward nets).
+    Saliency(saliency::SaliencyArgs),
     /// The built-in example: grid world, exploratory demonstrations, GP-PTR, figure.
     Demo(demo::DemoArgs),
     /// The paper's studies: grid-world tables and sweeps.
@@ -46,6 +51,7 @@ fn main() -> ExitCode {
         Command::Fit(a) => fit::run(a),
         Command::Predict(a) => predict::run_predict(a),
         Command::Evaluate(a) => predict::run_evaluate(a),
+        Command::Saliency(a) => saliency::run(a),
         Command::Demo(a) => demo::run(a),
         Command::Reproduce(r) => reproduce::run(r),
         Command::Bench(b) => bench::run(b),

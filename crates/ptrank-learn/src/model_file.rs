@@ -47,10 +47,12 @@ pub struct Manifest {
     pub weights_checksum: String,
 }
 
-/// Named f64 arrays bound for (or read from) a safetensors file.
+/// Named arrays bound for (or read from) a safetensors file: f64 for GP and planning models,
+/// f32 for network weights (stored as F32, half the size).
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct ArrayStore {
     arrays: BTreeMap<String, ArrayD<f64>>,
+    arrays32: BTreeMap<String, ArrayD<f32>>,
 }
 
 impl ArrayStore {
@@ -76,16 +78,53 @@ impl ArrayStore {
         Ok(a)
     }
 
+    /// Adds an f32 array (network weights).
+    pub fn insert_f32(&mut self, name: &str, a: ArrayD<f32>) {
+        self.arrays32.insert(name.to_string(), a);
+    }
+
+    /// Takes every f32 array whose name starts with `prefix`, the prefix removed.
+    pub fn take_f32_prefixed(&mut self, prefix: &str) -> BTreeMap<String, ArrayD<f32>> {
+        let keys: Vec<String> = self.arrays32.keys().filter(|k| k.starts_with(prefix)).cloned().collect();
+        keys.into_iter().filter_map(|k| self.arrays32.remove(&k).map(|a| (k[prefix.len()..].to_string(), a))).collect()
+    }
+
+    /// Moves every array of `other` in, under `prefix`.
+    pub fn absorb(&mut self, prefix: &str, other: ArrayStore) {
+        for (k, a) in other.arrays {
+            self.arrays.insert(format!("{prefix}{k}"), a);
+        }
+        for (k, a) in other.arrays32 {
+            self.arrays32.insert(format!("{prefix}{k}"), a);
+        }
+    }
+
+    /// Splits off every array named `prefix…` into a store of its own, the prefix removed.
+    pub fn split_off(&mut self, prefix: &str) -> ArrayStore {
+        let mut out = ArrayStore::default();
+        let keys: Vec<String> = self.arrays.keys().filter(|k| k.starts_with(prefix)).cloned().collect();
+        for k in keys {
+            if let Some(a) = self.arrays.remove(&k) {
+                out.arrays.insert(k[prefix.len()..].to_string(), a);
+            }
+        }
+        out.arrays32 = self.take_f32_prefixed(prefix).into_iter().collect();
+        out
+    }
+
     fn to_bytes(&self) -> Result<Vec<u8>> {
-        let raw: Vec<(String, Vec<usize>, Vec<u8>)> = self
+        let mut raw: Vec<(String, Dtype, Vec<usize>, Vec<u8>)> = self
             .arrays
             .iter()
-            .map(|(k, a)| (k.clone(), a.shape().to_vec(), a.iter().flat_map(|v| v.to_le_bytes()).collect()))
+            .map(|(k, a)| (k.clone(), Dtype::F64, a.shape().to_vec(), a.iter().flat_map(|v| v.to_le_bytes()).collect()))
             .collect();
+        raw.extend(self.arrays32.iter().map(|(k, a)| {
+            (k.clone(), Dtype::F32, a.shape().to_vec(), a.iter().flat_map(|v| v.to_le_bytes()).collect())
+        }));
         let views = raw
             .iter()
-            .map(|(k, shape, bytes)| {
-                TensorView::new(Dtype::F64, shape.clone(), bytes)
+            .map(|(k, dtype, shape, bytes)| {
+                TensorView::new(*dtype, shape.clone(), bytes)
                     .map(|v| (k.clone(), v))
                     .map_err(|e| Error::InvalidData(format!("cannot build tensor `{k}`: {e}")))
             })
@@ -97,9 +136,24 @@ impl ArrayStore {
         let st = SafeTensors::deserialize(bytes)
             .map_err(|e| Error::format(path, format!("not a readable safetensors file ({e})")))?;
         let mut arrays = BTreeMap::new();
+        let mut arrays32 = BTreeMap::new();
         for (name, view) in st.tensors() {
+            if view.dtype() == Dtype::F32 {
+                let values: Vec<f32> =
+                    view.data().chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect();
+                if values.iter().any(|v| !v.is_finite()) {
+                    return Err(Error::format(path, format!("array `{name}` holds a non-finite value")));
+                }
+                let a = ArrayD::from_shape_vec(IxDyn(view.shape()), values)
+                    .map_err(|e| Error::format(path, format!("array `{name}`: {e}")))?;
+                arrays32.insert(name, a);
+                continue;
+            }
             if view.dtype() != Dtype::F64 {
-                return Err(Error::format(path, format!("array `{name}` has dtype {:?}, expected F64", view.dtype())));
+                return Err(Error::format(
+                    path,
+                    format!("array `{name}` has dtype {:?}, expected F64 (or F32 for network weights)", view.dtype()),
+                ));
             }
             let values: Vec<f64> = view
                 .data()
@@ -110,7 +164,7 @@ impl ArrayStore {
                 .map_err(|e| Error::format(path, format!("array `{name}`: {e}")))?;
             arrays.insert(name, a);
         }
-        Ok(Self { arrays })
+        Ok(Self { arrays, arrays32 })
     }
 }
 

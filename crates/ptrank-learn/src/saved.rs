@@ -10,7 +10,9 @@ use crate::baseline_files::{
     trex_from_files, trex_to_files,
 };
 use crate::gp_ptr::{self, GpPtr};
+use crate::latent::{GP_PTR_VAE, LTR_VAE, LatentKind, LatentModel, SERVO_VAE, TREX_VAE};
 use crate::model_file::{read_model, write_model};
+use crate::neural::{ML_PTR, ML_PTR_VAE, NeuralModel, VAE};
 use crate::{GpLtr, GpMeIrl, GpMeIrlConfig, Trex};
 
 /// A model loaded from (or bound for) a model folder.
@@ -26,9 +28,26 @@ pub enum SavedModel {
     GpMeIrl(GpMeIrl, GpMeIrlConfig, Vec<usize>),
     /// T-REX or D-REX (the learner name), with its configuration as JSON.
     Trex(Trex, &'static str, serde_json::Value),
+    /// ML-PTR, ML-PTR-VAE or a VAE.
+    Neural(NeuralModel),
+    /// GP-PTR-VAE*, LTR-VAE*, T-REX-VAE* or Servo-VAE*.
+    Latent(LatentModel),
 }
 
-const KNOWN: [&str; 5] = [gp_ptr::LEARNER, GP_LTR, GP_ME_IRL, T_REX, D_REX];
+const KNOWN: [&str; 12] = [
+    gp_ptr::LEARNER,
+    GP_LTR,
+    GP_ME_IRL,
+    T_REX,
+    D_REX,
+    ML_PTR,
+    ML_PTR_VAE,
+    VAE,
+    GP_PTR_VAE,
+    LTR_VAE,
+    TREX_VAE,
+    SERVO_VAE,
+];
 
 impl SavedModel {
     /// Loads and checks a model folder.
@@ -49,6 +68,13 @@ impl SavedModel {
                 let config = manifest.config.clone();
                 Ok(SavedModel::Trex(trex_from_files(&manifest, store, dir)?, learner, config))
             }
+            ML_PTR => Ok(SavedModel::Neural(NeuralModel::from_files(ML_PTR, &manifest, store, dir)?)),
+            ML_PTR_VAE => Ok(SavedModel::Neural(NeuralModel::from_files(ML_PTR_VAE, &manifest, store, dir)?)),
+            VAE => Ok(SavedModel::Neural(NeuralModel::from_files(VAE, &manifest, store, dir)?)),
+            GP_PTR_VAE => Ok(SavedModel::Latent(LatentModel::from_files(LatentKind::GpPtr, &manifest, store, dir)?)),
+            LTR_VAE => Ok(SavedModel::Latent(LatentModel::from_files(LatentKind::Ltr, &manifest, store, dir)?)),
+            TREX_VAE => Ok(SavedModel::Latent(LatentModel::from_files(LatentKind::Trex, &manifest, store, dir)?)),
+            SERVO_VAE => Ok(SavedModel::Latent(LatentModel::from_files(LatentKind::Servo, &manifest, store, dir)?)),
             other => Err(Error::format(
                 &dir.join(crate::model_file::MANIFEST),
                 format!("unknown learner `{other}` (this build knows: {})", KNOWN.join(", ")),
@@ -68,6 +94,8 @@ impl SavedModel {
             SavedModel::GpLtr(m, shape) => gp_ltr_to_files(m, seed, shape)?,
             SavedModel::GpMeIrl(m, c, shape) => gp_me_irl_to_files(m, c, seed, shape)?,
             SavedModel::Trex(m, learner, c) => trex_to_files(learner, m, c, seed)?,
+            SavedModel::Neural(m) => m.to_files(seed)?,
+            SavedModel::Latent(m) => m.to_files(seed)?,
         };
         write_model(dir, manifest, &store, extras)
     }
@@ -78,6 +106,8 @@ impl SavedModel {
             SavedModel::GpPtr(m) => m.obs_shape(),
             SavedModel::GpLtr(_, s) | SavedModel::GpMeIrl(_, _, s) => s,
             SavedModel::Trex(m, _, _) => m.obs_shape(),
+            SavedModel::Neural(m) => m.obs_shape(),
+            SavedModel::Latent(m) => m.obs_shape(),
         }
     }
 
@@ -88,6 +118,8 @@ impl SavedModel {
             SavedModel::GpLtr(..) => GP_LTR,
             SavedModel::GpMeIrl(..) => GP_ME_IRL,
             SavedModel::Trex(_, l, _) => l,
+            SavedModel::Neural(m) => m.learner(),
+            SavedModel::Latent(m) => m.learner(),
         }
     }
 }
@@ -99,6 +131,8 @@ impl RewardModel for SavedModel {
             SavedModel::GpLtr(m, _) => m.reward_batch(x),
             SavedModel::GpMeIrl(m, _, _) => m.reward_batch(x),
             SavedModel::Trex(m, _, _) => m.reward_batch(x),
+            SavedModel::Neural(m) => m.reward_batch(x),
+            SavedModel::Latent(m) => m.reward_batch(x),
         }
     }
 }
@@ -110,6 +144,7 @@ impl UncertainReward for SavedModel {
         match self {
             SavedModel::GpPtr(m) => m.reward_moments(x),
             SavedModel::GpLtr(m, _) => m.reward_moments(x),
+            SavedModel::Latent(m) => m.reward_moments(x),
             other => {
                 let r = other.reward_batch(x)?;
                 let zeros = Array1::zeros(r.len());

@@ -1,0 +1,146 @@
+//! `ptrank bench ml-ptr-vae` and `ptrank bench ml-ptr`: seconds per training step of the neural
+//! learners on synthetic data, for the side-by-side with PyTorch (bench/torch_neural.py).
+
+use std::time::Instant;
+
+use anyhow::Result;
+use clap::Args;
+use ndarray::Array2;
+use ptrank_core::{Control, Observer, Progress, rng_from_seed};
+use ptrank_nn::data::{ImageSet, PairIndex, StateSet};
+use ptrank_nn::objectives::{ImagePairs, StatePairs};
+use ptrank_nn::train::{Checkpointing, OptimizerKind, TrainConfig, train};
+use ptrank_nn::{Compute, ConvVaeConfig, ImageRewardNet, RewardMlp, RewardMlpConfig, params};
+use rand::RngExt;
+
+/// Arguments of `bench ml-ptr-vae`.
+#[derive(Debug, Args)]
+pub struct MlPtrVaeBenchArgs {
+    /// Comparisons per step (two images each).
+    #[arg(long, default_value_t = 128)]
+    pub pairs: usize,
+    /// Side of the square images.
+    #[arg(long, default_value_t = 112)]
+    pub image_size: usize,
+    /// Timed steps.
+    #[arg(long, default_value_t = 5)]
+    pub steps: usize,
+    /// Untimed steps first.
+    #[arg(long, default_value_t = 1)]
+    pub warmup: usize,
+    /// cpu, cuda or cuda:N.
+    #[arg(long, default_value = "cpu")]
+    pub device: String,
+}
+
+/// Arguments of `bench ml-ptr`.
+#[derive(Debug, Args)]
+pub struct MlPtrBenchArgs {
+    /// Timed steps.
+    #[arg(long, default_value_t = 1000)]
+    pub steps: usize,
+    /// Comparisons per step.
+    #[arg(long, default_value_t = 64)]
+    pub pairs: usize,
+    /// State dimension.
+    #[arg(long, default_value_t = 3)]
+    pub dim: usize,
+    /// cpu, cuda or cuda:N.
+    #[arg(long, default_value = "cpu")]
+    pub device: String,
+}
+
+/// Records when each step ended.
+struct StepClock {
+    ends: Vec<Instant>,
+}
+
+impl Observer for StepClock {
+    fn observe(&mut self, _p: &Progress<'_>) -> Control {
+        self.ends.push(Instant::now());
+        Control::Continue
+    }
+}
+
+fn seconds_per_step(clock: &StepClock, start: Instant, warmup: usize) -> f64 {
+    let from = if warmup == 0 { start } else { clock.ends[warmup - 1] };
+    let timed = clock.ends.len() - warmup;
+    (*clock.ends.last().unwrap_or(&from) - from).as_secs_f64() / timed.max(1) as f64
+}
+
+fn random_pairs(n_frames: usize, n_pairs: usize, seed: u64) -> Vec<PairIndex> {
+    let mut rng = rng_from_seed(seed);
+    (0..n_pairs)
+        .map(|_| PairIndex { first: rng.random_range(0..n_frames), second: rng.random_range(0..n_frames), g: 1.0 })
+        .collect()
+}
+
+/// One epoch over exactly `batch × steps` items: `steps` steps.
+fn one_epoch(batch: usize, optimizer: OptimizerKind, weight_decay: f64) -> TrainConfig {
+    TrainConfig { epochs: 1, batch, learning_rate: 1e-4, optimizer, weight_decay, epsilon: 1e-8 }
+}
+
+fn print_line(mode: &str, fields: serde_json::Value) {
+    let mut obj = serde_json::json!({ "peer": "ptrank", "backend": "burn 0.22.1", "mode": mode });
+    if let (Some(o), Some(f)) = (obj.as_object_mut(), fields.as_object()) {
+        o.extend(f.clone());
+    }
+    println!("{obj}");
+}
+
+/// Runs `bench ml-ptr-vae`.
+pub fn run_ml_ptr_vae(a: &MlPtrVaeBenchArgs) -> Result<()> {
+    let compute = Compute::parse(&a.device)?;
+    let device = compute.training_device()?;
+    let vae = ConvVaeConfig { image_size: a.image_size, ..ConvVaeConfig::default() };
+    vae.validate()?;
+    let total = a.steps + a.warmup;
+    let frames = 2 * a.pairs;
+    let mut rng = rng_from_seed(1);
+    let pixels = Array2::from_shape_fn((frames, a.image_size * a.image_size), |_| rng.random_range(0.0f32..1.0));
+    let images = ImageSet::from_rows(pixels.view(), &[a.image_size, a.image_size], a.image_size)?;
+    let objective =
+        ImagePairs { images, pairs: random_pairs(frames, a.pairs * total, 2), ranking_weight: 1.0, seed: 3 };
+    let net = params::seeded(4, &device, |d| ImageRewardNet::new(&vae, true, d));
+    let config = one_epoch(a.pairs, OptimizerKind::Adam, 0.0);
+    let mut clock = StepClock { ends: Vec::new() };
+    let start = Instant::now();
+    train(&objective, net, &config, 5, &Checkpointing::default(), &device, &mut clock)?;
+    let s = seconds_per_step(&clock, start, a.warmup);
+    print_line(
+        "ml-ptr-vae",
+        serde_json::json!({
+            "device": a.device, "pairs": a.pairs, "image_size": a.image_size, "steps": a.steps,
+            "seconds_per_step": s, "images_per_second": (2 * a.pairs) as f64 / s,
+            "peak_rss_mib": crate::bench::peak_rss_mib(),
+            "threads": std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1),
+        }),
+    );
+    Ok(())
+}
+
+/// Runs `bench ml-ptr`.
+pub fn run_ml_ptr(a: &MlPtrBenchArgs) -> Result<()> {
+    let compute = Compute::parse(&a.device)?;
+    let device = compute.training_device()?;
+    let n_states = 4000;
+    let mut rng = rng_from_seed(1);
+    let obs = Array2::from_shape_fn((n_states, a.dim), |_| rng.random_range(-1.0f32..1.0));
+    let objective =
+        StatePairs { states: StateSet::from_rows(obs.view())?, pairs: random_pairs(n_states, a.pairs * a.steps, 2) };
+    let net = params::seeded(4, &device, |d| RewardMlp::new(a.dim, &RewardMlpConfig::default(), d));
+    let config = one_epoch(a.pairs, OptimizerKind::AdamW, 0.01);
+    let mut clock = StepClock { ends: Vec::new() };
+    let start = Instant::now();
+    train(&objective, net, &config, 5, &Checkpointing::default(), &device, &mut clock)?;
+    let total = start.elapsed().as_secs_f64();
+    print_line(
+        "ml-ptr",
+        serde_json::json!({
+            "device": a.device, "pairs": a.pairs, "dim": a.dim, "steps": a.steps,
+            "seconds_total": total, "seconds_per_step": total / a.steps as f64,
+            "peak_rss_mib": crate::bench::peak_rss_mib(),
+        }),
+    );
+    Ok(())
+}

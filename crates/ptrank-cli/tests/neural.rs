@@ -1,0 +1,204 @@
+//! The neural learners through the `ptrank` binary: fit, predict, evaluate, saliency, resume,
+//! and their bad inputs.
+
+#![allow(clippy::unwrap_used)]
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use ndarray::{Array1, Array3};
+use ndarray_npy::NpzWriter;
+
+fn ptrank(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_ptrank")).args(args).output().expect("run ptrank")
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+fn ok(out: &Output) -> String {
+    assert!(out.status.success(), "stderr: {}", String::from_utf8_lossy(&out.stderr));
+    String::from_utf8_lossy(&out.stdout).to_string()
+}
+
+/// Three demonstrations of a bright blob moving right on 32×32 frames, as a ptrank `.npz`, and
+/// the blob's column as ground truth.
+fn blob_demos(dir: &Path) -> (PathBuf, PathBuf) {
+    let side = 32;
+    let lengths = [16usize, 20, 24];
+    let total: usize = lengths.iter().sum();
+    let mut obs = Array3::<f32>::zeros((total, side, side));
+    let mut truth = String::from("demo,t,value\n");
+    let mut k = 0;
+    for (d, &n) in lengths.iter().enumerate() {
+        for t in 0..n {
+            let col = 4.0 + t as f32 * (side as f32 - 8.0) / (n - 1) as f32;
+            for r in 0..side {
+                for c in 0..side {
+                    let d2 = (r as f32 - 16.0).powi(2) + (c as f32 - col).powi(2);
+                    obs[[k, r, c]] = 0.02 + 0.95 * (-d2 / 18.0).exp();
+                }
+            }
+            truth.push_str(&format!("{d},{t},{col}\n"));
+            k += 1;
+        }
+    }
+    let path = dir.join("blob.npz");
+    let mut npz = NpzWriter::new(std::fs::File::create(&path).unwrap());
+    npz.add_array("obs", &obs).unwrap();
+    npz.add_array("lengths", &Array1::from(lengths.iter().map(|&l| l as i64).collect::<Vec<_>>())).unwrap();
+    npz.finish().unwrap();
+    let tpath = dir.join("truth.csv");
+    std::fs::write(&tpath, truth).unwrap();
+    (path, tpath)
+}
+
+fn pooled_spearman(evaluate_stdout: &str) -> f64 {
+    let line = evaluate_stdout.lines().find(|l| l.starts_with("pooled")).unwrap();
+    line.split_whitespace().nth(3).unwrap().parse().unwrap()
+}
+
+const SMALL: [&str; 8] = ["--image-size", "32", "--batch", "32", "--lr", "1e-3", "--pairs", "400"];
+
+#[test]
+fn ml_ptr_on_images_fits_predicts_evaluates_and_draws_saliency() {
+    let dir = tempfile::tempdir().unwrap();
+    let (demos, truth) = blob_demos(dir.path());
+    let model = dir.path().join("model");
+    let mut args = vec!["fit", "--demos", s(&demos), "--learner", "ml-ptr", "--epochs", "4", "--out", s(&model)];
+    args.extend(SMALL);
+    ok(&ptrank(&args));
+    let stdout = ok(&ptrank(&["evaluate", "--model", s(&model), "--obs", s(&demos), "--truth", s(&truth)]));
+    assert!(pooled_spearman(&stdout) > 0.9, "{stdout}");
+    let csv = dir.path().join("r.csv");
+    ok(&ptrank(&["predict", "--model", s(&model), "--obs", s(&demos), "--out", s(&csv)]));
+    assert_eq!(std::fs::read_to_string(&csv).unwrap().lines().count(), 1 + 60);
+    let sal = dir.path().join("saliency");
+    ok(&ptrank(&["saliency", "--model", s(&model), "--obs", s(&demos), "--out", s(&sal)]));
+    let img = image::open(sal.join("demo002").join("frame00023.png")).unwrap();
+    assert_eq!((img.width(), img.height()), (64, 64));
+}
+
+#[test]
+fn stopped_runs_resume_from_their_checkpoint() {
+    let dir = tempfile::tempdir().unwrap();
+    let (demos, _) = blob_demos(dir.path());
+    let ckpt = dir.path().join("ckpt");
+    let fit = |epochs: &str, out: &Path, resume: bool| {
+        let mut args = vec![
+            "fit",
+            "--demos",
+            s(&demos),
+            "--learner",
+            "ml-ptr",
+            "--epochs",
+            epochs,
+            "--out",
+            s(out),
+            "--checkpoint",
+            s(&ckpt),
+        ];
+        args.extend(SMALL);
+        if resume {
+            args.push("--resume");
+        }
+        ok(&ptrank(&args))
+    };
+    let first = fit("1", &dir.path().join("m1"), false);
+    assert!(first.contains("steps 13/13"), "{first}");
+    let second = fit("3", &dir.path().join("m2"), true);
+    assert!(second.contains("steps 39/39"), "{second}");
+    let json = std::fs::read_to_string(dir.path().join("m2").join("model.json")).unwrap();
+    assert!(json.contains("\"resumed_from\": 13"), "{json}");
+    // The same three epochs in one go give the same weights as 1 + a resumed 2.
+    let straight = dir.path().join("m3");
+    let mut args = vec!["fit", "--demos", s(&demos), "--learner", "ml-ptr", "--epochs", "3", "--out", s(&straight)];
+    args.extend(SMALL);
+    ok(&ptrank(&args));
+    let w2 = std::fs::read(dir.path().join("m2").join("weights.safetensors")).unwrap();
+    let w3 = std::fs::read(straight.join("weights.safetensors")).unwrap();
+    assert_eq!(w2, w3);
+}
+
+#[test]
+fn vae_encoder_serves_the_latent_learners() {
+    let dir = tempfile::tempdir().unwrap();
+    let (demos, truth) = blob_demos(dir.path());
+    let vae = dir.path().join("vae");
+    ok(&ptrank(&[
+        "fit",
+        "--demos",
+        s(&demos),
+        "--learner",
+        "vae",
+        "--image-size",
+        "32",
+        "--epochs",
+        "15",
+        "--batch",
+        "16",
+        "--lr",
+        "1e-3",
+        "--out",
+        s(&vae),
+    ]));
+    // A VAE alone has no reward.
+    let out = ptrank(&["predict", "--model", s(&vae), "--obs", s(&demos)]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("no reward"));
+    for learner in ["gp-ptr-vae", "servo-vae", "ltr-vae", "trex-vae"] {
+        let model = dir.path().join(learner);
+        let mut args =
+            vec!["fit", "--demos", s(&demos), "--learner", learner, "--encoder", s(&vae), "--out", s(&model)];
+        if learner == "gp-ptr-vae" {
+            args.extend(["--pairs", "300"]);
+        }
+        if learner == "trex-vae" {
+            args.extend(["--config", "TREX"]);
+        }
+        let cfg = dir.path().join("trex.toml");
+        std::fs::write(&cfg, "[trex]\nepochs = 20\npairs = 200\n").unwrap();
+        let args: Vec<&str> = args.iter().map(|a| if *a == "TREX" { s(&cfg) } else { a }).collect();
+        ok(&ptrank(&args));
+        let stdout = ok(&ptrank(&["evaluate", "--model", s(&model), "--obs", s(&demos), "--truth", s(&truth)]));
+        let rho = pooled_spearman(&stdout);
+        assert!(rho.is_finite(), "{learner}: {stdout}");
+        if learner == "gp-ptr-vae" {
+            assert!(rho > 0.5, "gp-ptr-vae should rank the blob's progress: {stdout}");
+        }
+    }
+}
+
+#[test]
+fn neural_bad_inputs_are_refused_in_one_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let (demos, _) = blob_demos(dir.path());
+    let out_dir = dir.path().join("never");
+    let refused = |args: &[&str], needle: &str| {
+        let out = ptrank(args);
+        let stderr = String::from_utf8_lossy(&out.stderr).to_string();
+        assert!(!out.status.success(), "{args:?} should fail");
+        let lines: Vec<&str> = stderr.lines().filter(|l| l.starts_with("error: ")).collect();
+        assert_eq!(lines.len(), 1, "{stderr}");
+        assert!(lines[0].contains(needle), "`{needle}` not in {stderr}");
+        assert!(!out_dir.exists());
+    };
+    let d = s(&demos);
+    let o = s(&out_dir);
+    refused(&["fit", "--demos", d, "--learner", "ml-ptr", "--resume", "--out", o], "--resume needs --checkpoint");
+    refused(&["fit", "--demos", d, "--learner", "ml-ptr", "--image-size", "30", "--out", o], "multiple of 16");
+    refused(&["fit", "--demos", d, "--learner", "ml-ptr", "--device", "tpu", "--out", o], "unknown device");
+    refused(&["fit", "--demos", d, "--learner", "gp-ptr", "--epochs", "3", "--out", o], "neural learners");
+    refused(&["fit", "--demos", d, "--learner", "servo-vae", "--encoder", d, "--out", o], "blob.npz");
+    let ckpt = dir.path().join("missing-ckpt");
+    refused(
+        &["fit", "--demos", d, "--learner", "ml-ptr", "--checkpoint", s(&ckpt), "--resume", "--out", o],
+        "state.json",
+    );
+    // States are not images: ml-ptr-vae refuses them.
+    let csv = dir.path().join("states");
+    std::fs::create_dir_all(&csv).unwrap();
+    std::fs::write(csv.join("a.csv"), "x,y\n0,0\n1,1\n2,2\n").unwrap();
+    refused(&["fit", "--demos", s(&csv), "--learner", "ml-ptr-vae", "--out", o], "image frames");
+}

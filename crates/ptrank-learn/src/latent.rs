@@ -1,0 +1,299 @@
+//! The VAE* learners of the paper's ultrasound study: a VAE encoder, trained independently
+//! (given with `--encoder`, or trained first), maps frames to latent means, and a reward is
+//! fitted on the latents:
+//!
+//! - GP-PTR-VAE*: GP-PTR on the latent (with predictive variance);
+//! - LTR-VAE*: GP regression to normalised time on the latent;
+//! - T-REX-VAE*: T-REX on the latent, demonstrations ranked by length;
+//! - Servo-VAE*: the cosine similarity of a frame's latent to the nearest of the
+//!   demonstrations' final-frame latents (servoing to a goal image).
+
+use std::path::Path;
+
+use ndarray::{Array1, Array2, ArrayView2, Axis, Ix2};
+use ptrank_core::{Demonstrations, Error, Result, RewardModel, Trajectory, UncertainReward};
+use rand::Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::baseline_files::{T_REX, gp_ltr_from_files, gp_ltr_to_files, trex_from_files, trex_to_files};
+use crate::encoder::Encoder;
+use crate::model_file::{ArrayStore, MANIFEST, Manifest, WEIGHTS, manifest};
+use crate::neural::{NeuralRun, VaeConfig, VaeEncoder, encoder_from_store, insert_net};
+use crate::{GpLtr, GpLtrConfig, GpPtr, GpPtrConfig, RewardLearner, Trex, TrexConfig, gp_ptr};
+use ptrank_nn::ConvVaeConfig;
+use ptrank_nn::params;
+
+/// Learner name of GP-PTR-VAE* model folders.
+pub const GP_PTR_VAE: &str = "gp-ptr-vae";
+/// Learner name of LTR-VAE* model folders.
+pub const LTR_VAE: &str = "ltr-vae";
+/// Learner name of T-REX-VAE* model folders.
+pub const TREX_VAE: &str = "trex-vae";
+/// Learner name of Servo-VAE* model folders.
+pub const SERVO_VAE: &str = "servo-vae";
+
+/// Which reward sits on the latent.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LatentKind {
+    /// GP-PTR.
+    GpPtr,
+    /// GP-LTR.
+    Ltr,
+    /// T-REX.
+    Trex,
+    /// Cosine similarity to the final frames.
+    Servo,
+}
+
+impl LatentKind {
+    /// The model-folder learner name.
+    pub fn learner(self) -> &'static str {
+        match self {
+            LatentKind::GpPtr => GP_PTR_VAE,
+            LatentKind::Ltr => LTR_VAE,
+            LatentKind::Trex => TREX_VAE,
+            LatentKind::Servo => SERVO_VAE,
+        }
+    }
+}
+
+/// Settings of the VAE* learners: the VAE trained when no encoder is given, and each latent
+/// reward's own configuration (only the one used is recorded in the model folder).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct LatentConfig {
+    /// The VAE trained first when no encoder is given.
+    pub vae: VaeConfig,
+    /// GP-PTR on the latent.
+    pub gp_ptr: GpPtrConfig,
+    /// GP-LTR on the latent.
+    pub ltr: GpLtrConfig,
+    /// T-REX on the latent.
+    pub trex: TrexConfig,
+}
+
+/// The reward on the latent.
+// One per model; boxing the GP variant would buy nothing.
+#[allow(clippy::large_enum_variant)]
+#[derive(Debug, Clone)]
+pub enum LatentReward {
+    /// GP-PTR.
+    GpPtr(GpPtr),
+    /// GP-LTR.
+    Ltr(GpLtr),
+    /// T-REX.
+    Trex(Trex),
+    /// Final-frame latents, one row per demonstration.
+    Servo(Array2<f64>),
+}
+
+/// An encoder and a reward on its latent.
+#[derive(Debug, Clone)]
+pub struct LatentModel {
+    kind: LatentKind,
+    encoder: VaeEncoder,
+    reward: LatentReward,
+    config: serde_json::Value,
+}
+
+fn latent_demos(encoder: &VaeEncoder, demos: &Demonstrations) -> Result<Demonstrations> {
+    let trajectories = demos
+        .trajectories()
+        .iter()
+        .map(|t| Trajectory::from_states(encoder.encode(t.obs())?.mapv(|v| v as f32)))
+        .collect::<Result<Vec<_>>>()?;
+    Demonstrations::new(trajectories)
+}
+
+fn to_json<T: Serialize>(v: &T) -> Result<serde_json::Value> {
+    serde_json::to_value(v).map_err(|e| Error::InvalidData(e.to_string()))
+}
+
+impl LatentConfig {
+    /// Fits `kind` on `demos`, with `encoder` or a VAE trained first (under `run`).
+    pub fn fit_run(
+        &self,
+        kind: LatentKind,
+        demos: &Demonstrations,
+        encoder: Option<VaeEncoder>,
+        rng: &mut dyn Rng,
+        run: &mut NeuralRun<'_>,
+    ) -> Result<LatentModel> {
+        let encoder = match encoder {
+            Some(e) => {
+                if e.obs_shape != demos.obs_shape() {
+                    return Err(Error::InvalidData(format!(
+                        "the encoder was trained on frames of shape {:?}, the demonstrations are {:?}",
+                        e.obs_shape,
+                        demos.obs_shape()
+                    )));
+                }
+                e
+            }
+            None => self
+                .vae
+                .fit_run(demos, rng, run)?
+                .encoder()
+                .ok_or_else(|| Error::InvalidData("the trained VAE has no encoder".into()))?,
+        };
+        let latent = latent_demos(&encoder, demos)?;
+        let (reward, config) = match kind {
+            LatentKind::GpPtr => (LatentReward::GpPtr(self.gp_ptr.fit(&latent, rng)?), to_json(&self.gp_ptr)?),
+            LatentKind::Ltr => (LatentReward::Ltr(self.ltr.fit(&latent, rng)?), to_json(&self.ltr)?),
+            LatentKind::Trex => (LatentReward::Trex(self.trex.fit(&latent, rng)?), to_json(&self.trex)?),
+            LatentKind::Servo => {
+                let rows: Vec<Array1<f64>> =
+                    latent.trajectories().iter().map(|t| t.frame(t.len() - 1).mapv(f64::from)).collect();
+                let views: Vec<_> = rows.iter().map(|r| r.view()).collect();
+                let goals = ndarray::stack(Axis(0), &views).map_err(|e| Error::InvalidData(e.to_string()))?;
+                (LatentReward::Servo(goals), serde_json::Value::Null)
+            }
+        };
+        Ok(LatentModel { kind, encoder, reward, config })
+    }
+}
+
+/// Cosine similarity of each row of `z` to its nearest goal row.
+fn servo(z: &Array2<f64>, goals: &Array2<f64>) -> Array1<f64> {
+    let norm = |v: ndarray::ArrayView1<'_, f64>| v.dot(&v).sqrt().max(1e-12);
+    z.rows()
+        .into_iter()
+        .map(|r| goals.rows().into_iter().map(|g| r.dot(&g) / (norm(r) * norm(g))).fold(f64::NEG_INFINITY, f64::max))
+        .collect()
+}
+
+#[derive(Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SavedLatent {
+    vae: ConvVaeConfig,
+    reward_learner: String,
+    reward_config: serde_json::Value,
+    reward_fit: serde_json::Value,
+    latent: usize,
+}
+
+impl LatentModel {
+    /// Learner name.
+    pub fn learner(&self) -> &'static str {
+        self.kind.learner()
+    }
+
+    /// Shape of one observation.
+    pub fn obs_shape(&self) -> &[usize] {
+        &self.encoder.obs_shape
+    }
+
+    /// The encoder.
+    pub fn encoder(&self) -> &VaeEncoder {
+        &self.encoder
+    }
+
+    /// The reward on the latent.
+    pub fn reward(&self) -> &LatentReward {
+        &self.reward
+    }
+
+    fn latent_of(&self, x: ArrayView2<'_, f32>) -> Result<Array2<f64>> {
+        self.encoder.encode(x)
+    }
+
+    /// Manifest and arrays of the model folder.
+    pub fn to_files(&self, seed: Option<u64>) -> Result<(Manifest, ArrayStore)> {
+        let latent = self.encoder.vae.latent;
+        let (inner, inner_store) = match &self.reward {
+            LatentReward::GpPtr(m) => {
+                let (im, s) = m.to_files(seed)?;
+                (Some(im), s)
+            }
+            LatentReward::Ltr(m) => {
+                let (im, s) = gp_ltr_to_files(m, seed, &[latent])?;
+                (Some(im), s)
+            }
+            LatentReward::Trex(m) => {
+                let (im, s) = trex_to_files(T_REX, m, &self.config, seed)?;
+                (Some(im), s)
+            }
+            LatentReward::Servo(goals) => {
+                let mut s = ArrayStore::default();
+                s.insert("goals", goals.clone().into_dyn());
+                (None, s)
+            }
+        };
+        let (reward_learner, reward_config, reward_fit) = match inner {
+            Some(m) => (m.learner, m.config, m.fit),
+            None => ("servo".to_string(), serde_json::Value::Null, serde_json::json!({ "goals": latent })),
+        };
+        let saved = SavedLatent { vae: self.encoder.vae.clone(), reward_learner, reward_config, reward_fit, latent };
+        let mut store = ArrayStore::default();
+        insert_net(&mut store, "encoder.", params::export(&self.encoder.encoder))?;
+        store.absorb("reward.", inner_store);
+        Ok((manifest(self.learner(), seed, &self.encoder.obs_shape, to_json(&saved)?, serde_json::json!({})), store))
+    }
+
+    /// Loads a model folder of `kind`.
+    pub fn from_files(kind: LatentKind, m: &Manifest, mut store: ArrayStore, dir: &Path) -> Result<Self> {
+        let mpath = dir.join(MANIFEST);
+        let w = dir.join(WEIGHTS);
+        let saved: SavedLatent = serde_json::from_value(m.config.clone())
+            .map_err(|e| Error::format(&mpath, format!("invalid {} configuration ({e})", kind.learner())))?;
+        if saved.latent != saved.vae.latent {
+            return Err(Error::format(&mpath, "the latent size does not match the VAE's"));
+        }
+        let encoder = encoder_from_store(&mut store, "encoder.", &saved.vae, &w)?;
+        let encoder = VaeEncoder { encoder, vae: saved.vae.clone(), obs_shape: m.obs_shape.clone() };
+        let mut inner_store = store.split_off("reward.");
+        let inner =
+            manifest(&saved.reward_learner, m.seed, &[saved.latent], saved.reward_config.clone(), saved.reward_fit);
+        let expected = match kind {
+            LatentKind::GpPtr => gp_ptr::LEARNER,
+            LatentKind::Ltr => crate::baseline_files::GP_LTR,
+            LatentKind::Trex => T_REX,
+            LatentKind::Servo => "servo",
+        };
+        if saved.reward_learner != expected {
+            return Err(Error::format(
+                &mpath,
+                format!("{} holds a `{}` reward, expected `{expected}`", kind.learner(), saved.reward_learner),
+            ));
+        }
+        let reward = match kind {
+            LatentKind::GpPtr => LatentReward::GpPtr(GpPtr::from_files(&inner, inner_store, dir)?),
+            LatentKind::Ltr => LatentReward::Ltr(gp_ltr_from_files(&inner, inner_store, dir)?),
+            LatentKind::Trex => LatentReward::Trex(trex_from_files(&inner, inner_store, dir)?),
+            LatentKind::Servo => {
+                let goals = inner_store.take("goals", &[None, Some(saved.latent)], &w)?;
+                LatentReward::Servo(goals.into_dimensionality::<Ix2>().map_err(|e| Error::format(&w, e.to_string()))?)
+            }
+        };
+        Ok(Self { kind, encoder, reward, config: saved.reward_config })
+    }
+}
+
+impl RewardModel for LatentModel {
+    fn reward_batch(&self, x: ArrayView2<'_, f32>) -> Result<Array1<f64>> {
+        let z = self.latent_of(x)?;
+        let z32 = z.mapv(|v| v as f32);
+        match &self.reward {
+            LatentReward::GpPtr(m) => m.reward_batch(z32.view()),
+            LatentReward::Ltr(m) => m.reward_batch(z32.view()),
+            LatentReward::Trex(m) => m.reward_batch(z32.view()),
+            LatentReward::Servo(goals) => Ok(servo(&z, goals)),
+        }
+    }
+}
+
+impl UncertainReward for LatentModel {
+    /// GP rewards give their predictive variance; T-REX and servoing are deterministic (0).
+    fn reward_moments(&self, x: ArrayView2<'_, f32>) -> Result<(Array1<f64>, Array1<f64>)> {
+        let z32 = self.latent_of(x)?.mapv(|v| v as f32);
+        match &self.reward {
+            LatentReward::GpPtr(m) => m.reward_moments(z32.view()),
+            LatentReward::Ltr(m) => m.reward_moments(z32.view()),
+            _ => {
+                let r = self.reward_batch(x)?;
+                let n = r.len();
+                Ok((r, Array1::zeros(n)))
+            }
+        }
+    }
+}

@@ -1,0 +1,565 @@
+//! Neural learners (the paper's "A deterministic neural approximation to PTR"): ML-PTR on state
+//! vectors ([`RewardMlp`]) or on images (the conv encoder and a reward head, no decoder),
+//! ML-PTR-VAE (encoder, decoder and head trained jointly on the VAE + ranking loss), and the VAE
+//! alone, whose encoder the VAE* learners reuse ([`crate::latent`]).
+
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::time::Instant;
+
+use burn::module::Module;
+use ndarray::{Array1, Array2, ArrayD, ArrayView2, IxDyn};
+use ptrank_core::{
+    Comparisons, Demonstrations, Error, Observer, PairSampler, Result, RewardLearner, RewardModel, Silent,
+};
+use ptrank_nn::data::{ImageSet, StateSet, is_image_shape, pair_indices};
+use ptrank_nn::objectives::{Frames, ImagePairs, StatePairs};
+use ptrank_nn::params::{self, NamedArray};
+use ptrank_nn::train::{Checkpointing, Objective, OptimizerKind, TrainConfig, Trained, train};
+use ptrank_nn::{Compute, ConvEncoder, ConvVae, ConvVaeConfig, ImageRewardNet, RewardMlp, RewardMlpConfig, saliency};
+use rand::Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::encoder::Encoder;
+use crate::model_file::{ArrayStore, MANIFEST, Manifest, WEIGHTS, manifest};
+
+/// Learner name of ML-PTR model folders.
+pub const ML_PTR: &str = "ml-ptr";
+/// Learner name of ML-PTR-VAE model folders.
+pub const ML_PTR_VAE: &str = "ml-ptr-vae";
+/// Learner name of VAE (encoder) model folders.
+pub const VAE: &str = "vae";
+
+/// How a neural fit runs: checkpoints, device, progress.
+pub struct NeuralRun<'a> {
+    /// Checkpoint folder, interval and resume.
+    pub checkpoints: Checkpointing,
+    /// Where the nets train.
+    pub compute: Compute,
+    /// Progress and stopping (Ctrl-C in the CLI); `None` is silent.
+    pub observer: Option<&'a mut dyn Observer>,
+}
+
+impl NeuralRun<'_> {
+    /// CPU, no checkpoints, no progress.
+    pub fn silent() -> Self {
+        Self { checkpoints: Checkpointing::default(), compute: Compute::Cpu, observer: None }
+    }
+
+    /// Trains `net` on `objective` under this run's settings.
+    pub fn train<O: Objective>(
+        &mut self,
+        objective: &O,
+        net: O::Net,
+        config: &TrainConfig,
+        seed: u64,
+    ) -> Result<Trained<O::Net>> {
+        let device = self.compute.training_device()?;
+        let mut silent = Silent;
+        let observer: &mut dyn Observer = match self.observer.as_deref_mut() {
+            Some(o) => o,
+            None => &mut silent,
+        };
+        train(objective, net, config, seed, &self.checkpoints, &device, observer)
+    }
+
+    /// The training device.
+    pub fn device(&self) -> Result<burn::tensor::Device> {
+        self.compute.training_device()
+    }
+}
+
+/// What a neural fit did.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct NeuralReport {
+    /// Frames in the demonstrations.
+    pub frames: usize,
+    /// Training items (comparisons, or frames for the VAE).
+    pub items: usize,
+    /// Steps taken (counting those before a resume).
+    pub steps: u64,
+    /// Steps planned.
+    pub total_steps: u64,
+    /// Stopped before the planned steps (Ctrl-C); the model is the net reached so far.
+    pub stopped_early: bool,
+    /// Step the run resumed from (0 when not resumed).
+    pub resumed_from: u64,
+    /// Mean loss of the last completed epoch.
+    pub final_loss: Option<f64>,
+    /// Seconds of training in this run.
+    pub seconds: f64,
+}
+
+fn report<N>(t: &Trained<N>, frames: usize, items: usize, start: Instant) -> NeuralReport {
+    NeuralReport {
+        frames,
+        items,
+        steps: t.steps,
+        total_steps: t.total_steps,
+        stopped_early: t.stopped_early,
+        resumed_from: t.resumed_from,
+        final_loss: t.epoch_losses.last().copied(),
+        seconds: start.elapsed().as_secs_f64(),
+    }
+}
+
+fn state_train_default() -> TrainConfig {
+    // The paper's RewardNet table: AdamW, lr 1e-4, batch 64, 1000 epochs.
+    TrainConfig {
+        epochs: 1000,
+        batch: 64,
+        learning_rate: 1e-4,
+        optimizer: OptimizerKind::AdamW,
+        weight_decay: 0.01,
+        epsilon: 1e-8,
+    }
+}
+
+/// The paper's conv-VAE table: Adam, lr 1e-4, batch 128, 100 epochs.
+pub fn image_train_default() -> TrainConfig {
+    TrainConfig {
+        epochs: 100,
+        batch: 128,
+        learning_rate: 1e-4,
+        optimizer: OptimizerKind::Adam,
+        weight_decay: 0.0,
+        epsilon: 1e-8,
+    }
+}
+
+/// ML-PTR: ranking BCE through a reward net, on states or images (chosen by the observation
+/// shape: `[H, W]` or `[H, W, 3]` frames are images, anything else a state vector).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MlPtrConfig {
+    /// How comparisons are drawn.
+    pub pairs: PairSampler,
+    /// Training on state vectors.
+    pub states: TrainConfig,
+    /// Training on images.
+    pub images: TrainConfig,
+    /// The state reward net.
+    pub mlp: RewardMlpConfig,
+    /// The image encoder and reward head.
+    pub vae: ConvVaeConfig,
+}
+
+impl Default for MlPtrConfig {
+    fn default() -> Self {
+        Self {
+            pairs: PairSampler::default(),
+            states: state_train_default(),
+            images: image_train_default(),
+            mlp: RewardMlpConfig::default(),
+            vae: ConvVaeConfig::default(),
+        }
+    }
+}
+
+/// ML-PTR-VAE: the paper's joint loss.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MlPtrVaeConfig {
+    /// How comparisons are drawn.
+    pub pairs: PairSampler,
+    /// Training.
+    pub train: TrainConfig,
+    /// The VAE and reward head.
+    pub vae: ConvVaeConfig,
+    /// Weight of the ranking BCE against the VAE terms (the paper: 1).
+    pub ranking_weight: f64,
+}
+
+impl Default for MlPtrVaeConfig {
+    fn default() -> Self {
+        Self {
+            pairs: PairSampler::default(),
+            train: image_train_default(),
+            vae: ConvVaeConfig::default(),
+            ranking_weight: 1.0,
+        }
+    }
+}
+
+/// The VAE alone, trained on every frame.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct VaeConfig {
+    /// Training (items are frames).
+    pub train: TrainConfig,
+    /// The VAE.
+    pub vae: ConvVaeConfig,
+}
+
+impl Default for VaeConfig {
+    fn default() -> Self {
+        Self { train: image_train_default(), vae: ConvVaeConfig::default() }
+    }
+}
+
+/// The net inside a [`NeuralModel`].
+// One per model; boxing the image net would buy nothing.
+#[allow(clippy::large_enum_variant)]
+#[derive(Debug, Clone)]
+pub enum NeuralNet {
+    /// ML-PTR on states.
+    States(RewardMlp, RewardMlpConfig),
+    /// ML-PTR or ML-PTR-VAE on images.
+    Images(ImageRewardNet, ConvVaeConfig),
+    /// The VAE alone.
+    Vae(ConvVae, ConvVaeConfig),
+}
+
+/// A trained net with what is needed to save, load and use it.
+#[derive(Debug, Clone)]
+pub struct NeuralModel {
+    learner: &'static str,
+    net: NeuralNet,
+    obs_shape: Vec<usize>,
+    config: serde_json::Value,
+    report: NeuralReport,
+}
+
+/// The trained net for inference: no autodiff, on the CPU (a CUDA-trained net moves back).
+fn to_cpu<M: Module>(net: &M) -> Result<M> {
+    Ok(net.valid().to_device(&Compute::Cpu.device()?))
+}
+
+fn comparisons_for(
+    pairs: &PairSampler,
+    demos: &Demonstrations,
+    given: Option<&Comparisons>,
+    rng: &mut dyn Rng,
+) -> Result<Comparisons> {
+    match given {
+        Some(c) => Ok(c.clone()),
+        None => pairs.sample(demos, rng),
+    }
+}
+
+fn to_json<T: Serialize>(v: &T) -> Result<serde_json::Value> {
+    serde_json::to_value(v).map_err(|e| Error::InvalidData(e.to_string()))
+}
+
+fn images_of(demos: &Demonstrations, vae: &ConvVaeConfig) -> Result<ImageSet> {
+    vae.validate()?;
+    if !is_image_shape(demos.obs_shape()) {
+        return Err(Error::InvalidData(format!(
+            "this learner needs image frames ([H, W] or [H, W, 3]); the demonstrations hold observations of shape {:?}",
+            demos.obs_shape()
+        )));
+    }
+    ImageSet::from_demos(demos, vae.image_size)
+}
+
+impl MlPtrConfig {
+    /// Fits on `comparisons` (or sampled ones) with checkpoints and progress.
+    pub fn fit_run(
+        &self,
+        demos: &Demonstrations,
+        comparisons: Option<&Comparisons>,
+        rng: &mut dyn Rng,
+        run: &mut NeuralRun<'_>,
+    ) -> Result<NeuralModel> {
+        let comparisons = comparisons_for(&self.pairs, demos, comparisons, rng)?;
+        let pairs = pair_indices(demos, &comparisons);
+        let seed = rng.next_u64();
+        let device = run.device()?;
+        let start = Instant::now();
+        let frames = demos.total_frames();
+        let (net, report) = if is_image_shape(demos.obs_shape()) {
+            let images = images_of(demos, &self.vae)?;
+            let objective = ImagePairs { images, pairs, ranking_weight: 1.0, seed };
+            let net = params::seeded(seed, &device, |d| ImageRewardNet::new(&self.vae, false, d));
+            let t = run.train(&objective, net, &self.images, seed)?;
+            let r = report(&t, frames, objective.pairs.len(), start);
+            (NeuralNet::Images(to_cpu(&t.net)?, self.vae.clone()), r)
+        } else {
+            let states = StateSet::from_rows(demos.stacked_obs().view())?;
+            let dim = states.dim();
+            let objective = StatePairs { states, pairs };
+            let net = params::seeded(seed, &device, |d| RewardMlp::new(dim, &self.mlp, d));
+            let t = run.train(&objective, net, &self.states, seed)?;
+            let r = report(&t, frames, objective.pairs.len(), start);
+            (NeuralNet::States(to_cpu(&t.net)?, self.mlp.clone()), r)
+        };
+        Ok(NeuralModel::new(ML_PTR, net, demos.obs_shape(), to_json(self)?, report))
+    }
+}
+
+impl MlPtrVaeConfig {
+    /// Fits on `comparisons` (or sampled ones) with checkpoints and progress.
+    pub fn fit_run(
+        &self,
+        demos: &Demonstrations,
+        comparisons: Option<&Comparisons>,
+        rng: &mut dyn Rng,
+        run: &mut NeuralRun<'_>,
+    ) -> Result<NeuralModel> {
+        if !(self.ranking_weight.is_finite() && self.ranking_weight >= 0.0) {
+            return Err(Error::InvalidConfig("ranking_weight must be finite and non-negative".into()));
+        }
+        let images = images_of(demos, &self.vae)?;
+        let comparisons = comparisons_for(&self.pairs, demos, comparisons, rng)?;
+        let pairs = pair_indices(demos, &comparisons);
+        let seed = rng.next_u64();
+        let device = run.device()?;
+        let start = Instant::now();
+        let objective = ImagePairs { images, pairs, ranking_weight: self.ranking_weight, seed };
+        let net = params::seeded(seed, &device, |d| ImageRewardNet::new(&self.vae, true, d));
+        let t = run.train(&objective, net, &self.train, seed)?;
+        let r = report(&t, demos.total_frames(), objective.pairs.len(), start);
+        let net = NeuralNet::Images(to_cpu(&t.net)?, self.vae.clone());
+        Ok(NeuralModel::new(ML_PTR_VAE, net, demos.obs_shape(), to_json(self)?, r))
+    }
+}
+
+impl VaeConfig {
+    /// Trains the VAE on every frame of `demos`.
+    pub fn fit_run(&self, demos: &Demonstrations, rng: &mut dyn Rng, run: &mut NeuralRun<'_>) -> Result<NeuralModel> {
+        let images = images_of(demos, &self.vae)?;
+        let seed = rng.next_u64();
+        let device = run.device()?;
+        let start = Instant::now();
+        let frames = images.len();
+        let objective = Frames { images, seed };
+        let net = params::seeded(seed, &device, |d| ConvVae::new(&self.vae, d));
+        let t = run.train(&objective, net, &self.train, seed)?;
+        let r = report(&t, frames, frames, start);
+        Ok(NeuralModel::new(
+            VAE,
+            NeuralNet::Vae(to_cpu(&t.net)?, self.vae.clone()),
+            demos.obs_shape(),
+            to_json(self)?,
+            r,
+        ))
+    }
+}
+
+macro_rules! silent_learner {
+    ($config:ty) => {
+        impl RewardLearner for $config {
+            type Model = NeuralModel;
+            fn fit(&self, demos: &Demonstrations, rng: &mut dyn Rng) -> Result<NeuralModel> {
+                self.fit_run(demos, None, rng, &mut NeuralRun::silent())
+            }
+        }
+    };
+}
+silent_learner!(MlPtrConfig);
+silent_learner!(MlPtrVaeConfig);
+
+/// Saliency maps and the frames they belong to, both `[n, side²]`.
+#[derive(Debug, Clone)]
+pub struct Saliency {
+    /// Side of the square frames.
+    pub side: usize,
+    /// Frames as the net sees them.
+    pub frames: Array2<f32>,
+    /// |∂ reward / ∂ pixel|.
+    pub maps: Array2<f32>,
+}
+
+/// A frame encoder taken from a VAE: observation rows → latent means.
+#[derive(Debug, Clone)]
+pub struct VaeEncoder {
+    /// The encoder.
+    pub encoder: ConvEncoder,
+    /// Its shape.
+    pub vae: ConvVaeConfig,
+    /// Observation shape it was trained on.
+    pub obs_shape: Vec<usize>,
+}
+
+impl Encoder for VaeEncoder {
+    fn encode(&self, obs: ArrayView2<'_, f32>) -> Result<Array2<f64>> {
+        let images = ImageSet::from_rows(obs, &self.obs_shape, self.vae.image_size)?;
+        let (z, latent) = saliency::encode_images(&self.encoder, &images, &Compute::Cpu.device()?);
+        Array2::from_shape_vec((images.len(), latent), z.into_iter().map(f64::from).collect())
+            .map_err(|e| Error::InvalidData(e.to_string()))
+    }
+
+    fn name(&self) -> &'static str {
+        VAE
+    }
+}
+
+#[derive(Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SavedConfig {
+    arch: Arch,
+    config: serde_json::Value,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+enum Arch {
+    States { features: usize, mlp: RewardMlpConfig },
+    Images { vae: ConvVaeConfig, decoder: bool },
+    Vae { vae: ConvVaeConfig },
+}
+
+/// Network arrays as f32 model-file arrays under `prefix`.
+pub fn insert_net(store: &mut ArrayStore, prefix: &str, arrays: BTreeMap<String, NamedArray>) -> Result<()> {
+    for (k, a) in arrays {
+        let nd = ArrayD::from_shape_vec(IxDyn(&a.shape), a.values).map_err(|e| Error::InvalidData(e.to_string()))?;
+        store.insert_f32(&format!("{prefix}{k}"), nd);
+    }
+    Ok(())
+}
+
+/// The f32 arrays under `prefix` as network arrays.
+pub fn take_net(store: &mut ArrayStore, prefix: &str) -> BTreeMap<String, NamedArray> {
+    store
+        .take_f32_prefixed(prefix)
+        .into_iter()
+        .map(|(k, a)| (k, NamedArray { shape: a.shape().to_vec(), values: a.iter().copied().collect() }))
+        .collect()
+}
+
+/// Rebuilds a conv encoder from the arrays `prefix…` of a model folder.
+pub fn encoder_from_store(
+    store: &mut ArrayStore,
+    prefix: &str,
+    vae: &ConvVaeConfig,
+    path: &Path,
+) -> Result<ConvEncoder> {
+    vae.validate().map_err(|e| Error::format(path, e.to_string()))?;
+    let device = Compute::Cpu.device()?;
+    let fresh = params::seeded(0, &device, |d| ConvEncoder::new(vae, d));
+    params::import(fresh, take_net(store, prefix), path)
+}
+
+impl NeuralModel {
+    fn new(
+        learner: &'static str,
+        net: NeuralNet,
+        obs_shape: &[usize],
+        config: serde_json::Value,
+        report: NeuralReport,
+    ) -> Self {
+        Self { learner, net, obs_shape: obs_shape.to_vec(), config, report }
+    }
+
+    /// Learner name.
+    pub fn learner(&self) -> &'static str {
+        self.learner
+    }
+
+    /// Shape of one observation.
+    pub fn obs_shape(&self) -> &[usize] {
+        &self.obs_shape
+    }
+
+    /// What the fit did.
+    pub fn report(&self) -> &NeuralReport {
+        &self.report
+    }
+
+    /// The net.
+    pub fn net(&self) -> &NeuralNet {
+        &self.net
+    }
+
+    /// The encoder of a VAE, ML-PTR-VAE or image ML-PTR model.
+    pub fn encoder(&self) -> Option<VaeEncoder> {
+        let (encoder, vae) = match &self.net {
+            NeuralNet::Vae(v, c) => (v.encoder.clone(), c.clone()),
+            NeuralNet::Images(n, c) => (n.encoder.clone(), c.clone()),
+            NeuralNet::States(..) => return None,
+        };
+        Some(VaeEncoder { encoder, vae, obs_shape: self.obs_shape.clone() })
+    }
+
+    /// |∂ reward / ∂ pixel| per frame, with the frames as the net sees them (gray, resized to
+    /// its input side), for image reward models.
+    pub fn saliency(&self, obs: ArrayView2<'_, f32>) -> Result<Saliency> {
+        let NeuralNet::Images(net, vae) = &self.net else {
+            return Err(Error::InvalidData(format!(
+                "saliency maps need an image reward model (ml-ptr on images, ml-ptr-vae); this is {}",
+                self.learner
+            )));
+        };
+        let images = ImageSet::from_rows(obs, &self.obs_shape, vae.image_size)?;
+        let maps = saliency::image_saliency(net, &images, &Compute::Cpu.device()?);
+        let side = vae.image_size;
+        let n = images.len();
+        let frames: Vec<f32> = (0..n).flat_map(|i| images.frame(i).to_vec()).collect();
+        let shape = (n, side * side);
+        let err = |e: ndarray::ShapeError| Error::InvalidData(e.to_string());
+        Ok(Saliency {
+            side,
+            frames: Array2::from_shape_vec(shape, frames).map_err(err)?,
+            maps: Array2::from_shape_vec(shape, maps).map_err(err)?,
+        })
+    }
+
+    /// Manifest and arrays of the model folder.
+    pub fn to_files(&self, seed: Option<u64>) -> Result<(Manifest, ArrayStore)> {
+        let (arch, arrays) = match &self.net {
+            NeuralNet::States(net, mlp) => {
+                let features = self.obs_shape.iter().product();
+                (Arch::States { features, mlp: mlp.clone() }, params::export(net))
+            }
+            NeuralNet::Images(net, vae) => {
+                (Arch::Images { vae: vae.clone(), decoder: net.decoder.is_some() }, params::export(net))
+            }
+            NeuralNet::Vae(net, vae) => (Arch::Vae { vae: vae.clone() }, params::export(net)),
+        };
+        let mut store = ArrayStore::default();
+        insert_net(&mut store, "", arrays)?;
+        let config = to_json(&SavedConfig { arch, config: self.config.clone() })?;
+        Ok((manifest(self.learner, seed, &self.obs_shape, config, to_json(&self.report)?), store))
+    }
+
+    /// Loads a model folder of `learner` (one of [`ML_PTR`], [`ML_PTR_VAE`], [`VAE`]).
+    pub fn from_files(learner: &'static str, m: &Manifest, mut store: ArrayStore, dir: &Path) -> Result<Self> {
+        let mpath = dir.join(MANIFEST);
+        let w = dir.join(WEIGHTS);
+        let saved: SavedConfig = serde_json::from_value(m.config.clone())
+            .map_err(|e| Error::format(&mpath, format!("invalid {learner} configuration ({e})")))?;
+        let report: NeuralReport = serde_json::from_value(m.fit.clone())
+            .map_err(|e| Error::format(&mpath, format!("invalid fit summary ({e})")))?;
+        let device = Compute::Cpu.device()?;
+        let arrays = take_net(&mut store, "");
+        let net = match saved.arch {
+            Arch::States { features, mlp } => {
+                if features != m.obs_shape.iter().product::<usize>() {
+                    return Err(Error::format(&mpath, "the net's input width does not match the observation shape"));
+                }
+                let fresh = params::seeded(0, &device, |d| RewardMlp::new(features, &mlp, d));
+                NeuralNet::States(params::import(fresh, arrays, &w)?, mlp)
+            }
+            Arch::Images { vae, decoder } => {
+                vae.validate().map_err(|e| Error::format(&mpath, e.to_string()))?;
+                let fresh = params::seeded(0, &device, |d| ImageRewardNet::new(&vae, decoder, d));
+                NeuralNet::Images(params::import(fresh, arrays, &w)?, vae)
+            }
+            Arch::Vae { vae } => {
+                vae.validate().map_err(|e| Error::format(&mpath, e.to_string()))?;
+                let fresh = params::seeded(0, &device, |d| ConvVae::new(&vae, d));
+                NeuralNet::Vae(params::import(fresh, arrays, &w)?, vae)
+            }
+        };
+        Ok(Self::new(learner, net, &m.obs_shape, saved.config, report))
+    }
+}
+
+impl RewardModel for NeuralModel {
+    fn reward_batch(&self, x: ArrayView2<'_, f32>) -> Result<Array1<f64>> {
+        let device = Compute::Cpu.device()?;
+        let r = match &self.net {
+            NeuralNet::States(net, _) => saliency::state_rewards(net, &StateSet::from_rows(x)?, &device),
+            NeuralNet::Images(net, vae) => {
+                saliency::image_rewards(net, &ImageSet::from_rows(x, &self.obs_shape, vae.image_size)?, &device)
+            }
+            NeuralNet::Vae(..) => {
+                return Err(Error::InvalidData(
+                    "a VAE model has no reward: pass it as --encoder to gp-ptr-vae, ltr-vae, trex-vae or servo-vae"
+                        .into(),
+                ));
+            }
+        };
+        Ok(r.into_iter().map(f64::from).collect())
+    }
+}
