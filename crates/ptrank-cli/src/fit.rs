@@ -40,6 +40,10 @@ pub enum Learner {
     TrexVae,
     /// Baseline: cosine similarity of a frame's latent to the demonstrations' final frames.
     ServoVae,
+    /// Baseline: max-ent IRL with a GP reward on a VAE latent (sampled partition function).
+    GpMeVae,
+    /// Baseline: max-ent IRL with a network reward on a VAE latent (sampled partition function).
+    DeepMeVae,
 }
 
 /// Fit a reward model to demonstrations.

@@ -95,6 +95,8 @@ pub fn handles(learner: Learner) -> bool {
             | Learner::LtrVae
             | Learner::TrexVae
             | Learner::ServoVae
+            | Learner::GpMeVae
+            | Learner::DeepMeVae
     )
 }
 
@@ -112,10 +114,14 @@ pub fn run(args: &FitArgs) -> Result<()> {
         Learner::LtrVae => Some(LatentKind::Ltr),
         Learner::TrexVae => Some(LatentKind::Trex),
         Learner::ServoVae => Some(LatentKind::Servo),
+        Learner::GpMeVae => Some(LatentKind::GpMe),
+        Learner::DeepMeVae => Some(LatentKind::DeepMe),
         _ => None,
     };
     if n.encoder.is_some() && latent_kind.is_none() {
-        bail!("--encoder applies to gp-ptr-vae, ltr-vae, trex-vae and servo-vae");
+        bail!(
+            "--encoder applies to the VAE* learners (gp-ptr-vae, ltr-vae, trex-vae, servo-vae, gp-me-vae, deep-me-vae)"
+        );
     }
     if args.comparisons.is_some() && !matches!(args.learner, Learner::MlPtr | Learner::MlPtrVae) {
         bail!("--comparisons applies to gp-ptr, ml-ptr and ml-ptr-vae");

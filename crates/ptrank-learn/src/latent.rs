@@ -6,7 +6,9 @@
 //! - LTR-VAE*: GP regression to normalised time on the latent;
 //! - T-REX-VAE*: T-REX on the latent, demonstrations ranked by length;
 //! - Servo-VAE*: the cosine similarity of a frame's latent to the nearest of the
-//!   demonstrations' final-frame latents (servoing to a goal image).
+//!   demonstrations' final-frame latents (servoing to a goal image);
+//! - GP-ME-VAE* and Deep-ME-VAE*: max-ent IRL with a sampled partition function
+//!   ([`crate::maxent_sampled`]), a GP or a network reward on the latent.
 
 use std::path::Path;
 
@@ -17,6 +19,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::baseline_files::{T_REX, gp_ltr_from_files, gp_ltr_to_files, trex_from_files, trex_to_files};
 use crate::encoder::Encoder;
+use crate::maxent_sampled::{DeepMeSampledConfig, GpMeSampledConfig, SampledMaxEnt};
 use crate::model_file::{ArrayStore, MANIFEST, Manifest, WEIGHTS, manifest};
 use crate::neural::{NeuralRun, VaeConfig, VaeEncoder, encoder_from_store, insert_net};
 use crate::{GpLtr, GpLtrConfig, GpPtr, GpPtrConfig, RewardLearner, Trex, TrexConfig, gp_ptr};
@@ -31,6 +34,10 @@ pub const LTR_VAE: &str = "ltr-vae";
 pub const TREX_VAE: &str = "trex-vae";
 /// Learner name of Servo-VAE* model folders.
 pub const SERVO_VAE: &str = "servo-vae";
+/// Learner name of GP-ME-VAE* model folders.
+pub const GP_ME_VAE: &str = "gp-me-vae";
+/// Learner name of Deep-ME-VAE* model folders.
+pub const DEEP_ME_VAE: &str = "deep-me-vae";
 
 /// Which reward sits on the latent.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -43,6 +50,10 @@ pub enum LatentKind {
     Trex,
     /// Cosine similarity to the final frames.
     Servo,
+    /// Max-ent IRL, GP reward.
+    GpMe,
+    /// Max-ent IRL, network reward.
+    DeepMe,
 }
 
 impl LatentKind {
@@ -53,6 +64,8 @@ impl LatentKind {
             LatentKind::Ltr => LTR_VAE,
             LatentKind::Trex => TREX_VAE,
             LatentKind::Servo => SERVO_VAE,
+            LatentKind::GpMe => GP_ME_VAE,
+            LatentKind::DeepMe => DEEP_ME_VAE,
         }
     }
 }
@@ -70,6 +83,10 @@ pub struct LatentConfig {
     pub ltr: GpLtrConfig,
     /// T-REX on the latent.
     pub trex: TrexConfig,
+    /// GP-ME on the latent.
+    pub gp_me: GpMeSampledConfig,
+    /// Deep-ME on the latent.
+    pub deep_me: DeepMeSampledConfig,
 }
 
 /// The reward on the latent.
@@ -85,6 +102,8 @@ pub enum LatentReward {
     Trex(Trex),
     /// Final-frame latents, one row per demonstration.
     Servo(Array2<f64>),
+    /// Max-ent IRL with a sampled partition function.
+    MaxEnt(SampledMaxEnt),
 }
 
 /// An encoder and a reward on its latent.
@@ -148,10 +167,15 @@ impl LatentConfig {
                 let goals = ndarray::stack(Axis(0), &views).map_err(|e| Error::InvalidData(e.to_string()))?;
                 (LatentReward::Servo(goals), serde_json::Value::Null)
             }
+            LatentKind::GpMe => (LatentReward::MaxEnt(self.gp_me.fit(&latent, rng)?), to_json(&self.gp_me)?),
+            LatentKind::DeepMe => (LatentReward::MaxEnt(self.deep_me.fit(&latent, rng)?), to_json(&self.deep_me)?),
         };
         Ok(LatentModel { kind, encoder, reward, config })
     }
 }
+
+const GP_ME: &str = "gp-me-sampled";
+const DEEP_ME: &str = "deep-me-sampled";
 
 /// Cosine similarity of each row of `z` to its nearest goal row.
 fn servo(z: &Array2<f64>, goals: &Array2<f64>) -> Array1<f64> {
@@ -218,6 +242,19 @@ impl LatentModel {
                 s.insert("goals", goals.clone().into_dyn());
                 (None, s)
             }
+            LatentReward::MaxEnt(SampledMaxEnt::Gp { inducing, alpha, lengthscale, objective }) => {
+                let mut s = ArrayStore::default();
+                s.insert("inducing", inducing.clone().into_dyn());
+                s.insert("alpha", alpha.clone().into_dyn());
+                s.insert("lengthscale", Array1::from(vec![*lengthscale]).into_dyn());
+                let fit = serde_json::json!({ "objective": objective });
+                (Some(manifest(GP_ME, seed, &[latent], self.config.clone(), fit)), s)
+            }
+            LatentReward::MaxEnt(SampledMaxEnt::Deep { net, norm, objective }) => {
+                let as_trex = Trex::from_parts(net.clone(), norm.clone(), *objective, vec![latent]);
+                let (im, s) = trex_to_files(DEEP_ME, &as_trex, &self.config, seed)?;
+                (Some(im), s)
+            }
         };
         let (reward_learner, reward_config, reward_fit) = match inner {
             Some(m) => (m.learner, m.config, m.fit),
@@ -249,6 +286,8 @@ impl LatentModel {
             LatentKind::Ltr => crate::baseline_files::GP_LTR,
             LatentKind::Trex => T_REX,
             LatentKind::Servo => "servo",
+            LatentKind::GpMe => GP_ME,
+            LatentKind::DeepMe => DEEP_ME,
         };
         if saved.reward_learner != expected {
             return Err(Error::format(
@@ -264,6 +303,26 @@ impl LatentModel {
                 let goals = inner_store.take("goals", &[None, Some(saved.latent)], &w)?;
                 LatentReward::Servo(goals.into_dimensionality::<Ix2>().map_err(|e| Error::format(&w, e.to_string()))?)
             }
+            LatentKind::GpMe => {
+                let mat = |a: ndarray::ArrayD<f64>| {
+                    a.into_dimensionality::<Ix2>().map_err(|e| Error::format(&w, e.to_string()))
+                };
+                let vec1 = |a: ndarray::ArrayD<f64>| {
+                    a.into_dimensionality::<ndarray::Ix1>().map_err(|e| Error::format(&w, e.to_string()))
+                };
+                let inducing = mat(inner_store.take("inducing", &[None, Some(saved.latent)], &w)?)?;
+                let alpha = vec1(inner_store.take("alpha", &[Some(inducing.nrows())], &w)?)?;
+                let l = vec1(inner_store.take("lengthscale", &[Some(1)], &w)?)?[0];
+                if l <= 0.0 {
+                    return Err(Error::format(&w, "the length scale must be positive"));
+                }
+                let objective = inner.fit.get("objective").and_then(serde_json::Value::as_f64).unwrap_or(f64::NAN);
+                LatentReward::MaxEnt(SampledMaxEnt::Gp { inducing, alpha, lengthscale: l, objective })
+            }
+            LatentKind::DeepMe => {
+                let t = trex_from_files(&inner, inner_store, dir)?;
+                LatentReward::MaxEnt(SampledMaxEnt::Deep { net: t.net, norm: t.norm, objective: t.final_loss })
+            }
         };
         Ok(Self { kind, encoder, reward, config: saved.reward_config })
     }
@@ -278,6 +337,7 @@ impl RewardModel for LatentModel {
             LatentReward::Ltr(m) => m.reward_batch(z32.view()),
             LatentReward::Trex(m) => m.reward_batch(z32.view()),
             LatentReward::Servo(goals) => Ok(servo(&z, goals)),
+            LatentReward::MaxEnt(m) => m.reward_batch(z32.view()),
         }
     }
 }

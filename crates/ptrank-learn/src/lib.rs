@@ -32,6 +32,7 @@ pub mod grid;
 pub mod latent;
 pub mod ltr;
 pub mod maxent;
+pub mod maxent_sampled;
 pub mod mlp;
 pub mod model_file;
 pub mod neural;

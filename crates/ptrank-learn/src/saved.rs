@@ -10,7 +10,7 @@ use crate::baseline_files::{
     trex_from_files, trex_to_files,
 };
 use crate::gp_ptr::{self, GpPtr};
-use crate::latent::{GP_PTR_VAE, LTR_VAE, LatentKind, LatentModel, SERVO_VAE, TREX_VAE};
+use crate::latent::{DEEP_ME_VAE, GP_ME_VAE, GP_PTR_VAE, LTR_VAE, LatentKind, LatentModel, SERVO_VAE, TREX_VAE};
 use crate::model_file::{read_model, write_model};
 use crate::neural::{ML_PTR, ML_PTR_VAE, NeuralModel, VAE};
 use crate::{GpLtr, GpMeIrl, GpMeIrlConfig, Trex};
@@ -34,7 +34,7 @@ pub enum SavedModel {
     Latent(LatentModel),
 }
 
-const KNOWN: [&str; 12] = [
+const KNOWN: [&str; 14] = [
     gp_ptr::LEARNER,
     GP_LTR,
     GP_ME_IRL,
@@ -47,6 +47,8 @@ const KNOWN: [&str; 12] = [
     LTR_VAE,
     TREX_VAE,
     SERVO_VAE,
+    GP_ME_VAE,
+    DEEP_ME_VAE,
 ];
 
 impl SavedModel {
@@ -75,6 +77,8 @@ impl SavedModel {
             LTR_VAE => Ok(SavedModel::Latent(LatentModel::from_files(LatentKind::Ltr, &manifest, store, dir)?)),
             TREX_VAE => Ok(SavedModel::Latent(LatentModel::from_files(LatentKind::Trex, &manifest, store, dir)?)),
             SERVO_VAE => Ok(SavedModel::Latent(LatentModel::from_files(LatentKind::Servo, &manifest, store, dir)?)),
+            GP_ME_VAE => Ok(SavedModel::Latent(LatentModel::from_files(LatentKind::GpMe, &manifest, store, dir)?)),
+            DEEP_ME_VAE => Ok(SavedModel::Latent(LatentModel::from_files(LatentKind::DeepMe, &manifest, store, dir)?)),
             other => Err(Error::format(
                 &dir.join(crate::model_file::MANIFEST),
                 format!("unknown learner `{other}` (this build knows: {})", KNOWN.join(", ")),
