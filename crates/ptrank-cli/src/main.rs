@@ -7,8 +7,10 @@ mod fit;
 mod neural_fit;
 mod predict;
 mod progress;
+mod rate;
 mod reproduce;
 mod saliency;
+mod ultrasound;
 
 use std::process::ExitCode;
 
@@ -35,6 +37,13 @@ enum Command {
     Evaluate(predict::EvaluateArgs),
     /// Gradient-of-reward saliency maps over the frames, as PNG (image reward nets).
     Saliency(saliency::SaliencyArgs),
+    /// Turn pairwise image comparisons into ratings (a Bayesian pairwise ranking model).
+    Rate(rate::RateArgs),
+    /// Simulators: exploratory ultrasound scanning demonstrations.
+    #[command(subcommand)]
+    Simulate(ultrasound::SimulateCommand),
+    /// One BO-UCB scanning trial of a reward model on a simulated phantom.
+    Scan(ultrasound::ScanArgs),
     /// The built-in example: grid world, exploratory demonstrations, GP-PTR, figure.
     Demo(demo::DemoArgs),
     /// The paper's studies: grid-world tables and sweeps.
@@ -52,6 +61,9 @@ fn main() -> ExitCode {
         Command::Predict(a) => predict::run_predict(a),
         Command::Evaluate(a) => predict::run_evaluate(a),
         Command::Saliency(a) => saliency::run(a),
+        Command::Rate(a) => rate::run(a),
+        Command::Simulate(c) => ultrasound::run_simulate(c),
+        Command::Scan(a) => ultrasound::run_scan(a),
         Command::Demo(a) => demo::run(a),
         Command::Reproduce(r) => reproduce::run(r),
         Command::Bench(b) => bench::run(b),

@@ -21,6 +21,8 @@ pub enum ReproduceCommand {
     GridworldSweep(SweepArgs),
     /// Combine the `results.csv` of shards (same study, disjoint environments) into one summary.
     Merge(MergeArgs),
+    /// Figs. 10–13: reward agreement with ratings and BO scanning trials on the simulated phantom.
+    Ultrasound(crate::ultrasound::UltrasoundArgs),
 }
 
 /// Demonstrators on the command line.
@@ -128,6 +130,7 @@ pub fn run(cmd: &ReproduceCommand) -> Result<()> {
         ReproduceCommand::Gridworld(a) => run_gridworld(a),
         ReproduceCommand::GridworldSweep(a) => run_sweep(a),
         ReproduceCommand::Merge(a) => run_merge(a),
+        ReproduceCommand::Ultrasound(a) => crate::ultrasound::run_reproduce(a),
     }
 }
 

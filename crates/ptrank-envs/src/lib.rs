@@ -1,9 +1,11 @@
 //! # ptrank-envs
 //!
 //! Environments where demonstrations are made and policies act, behind one [`Environment`]
-//! interface that [`check_environment`] verifies. For now: [`GridWorld`], the paper's
-//! Gaussian-attractor grid world (sections "Grid world — optimal demonstrations" and
-//! "— exploratory demonstrations"): 10 × 10 cells by default in the study, peak 1, width 1.5.
+//! interface that [`check_environment`] verifies: [`GridWorld`], the paper's Gaussian-attractor
+//! grid world (sections "Grid world — optimal demonstrations" and "— exploratory
+//! demonstrations"): 10 × 10 cells by default in the study, peak 1, width 1.5;
+//! [`UltrasoundPhantom`], a simulated B-mode imaging phantom for the ultrasound study; and
+//! [`Pendulum`] and [`Acrobot`], gymnasium's Pendulum-v1 and Acrobot-v1, step for step.
 //!
 //! ```
 //! use ptrank_envs::{GridAction, GridWorld};
@@ -15,8 +17,14 @@
 //! assert!(world.reward(world.goal) >= world.reward(next));
 //! ```
 
+pub mod acrobot;
 pub mod check;
 pub mod grid;
+pub mod pendulum;
+pub mod ultrasound;
 
+pub use acrobot::{Acrobot, AcrobotAction, AcrobotDynamics, AcrobotEpisode, AcrobotState, AcrobotStep};
 pub use check::{Environment, check_environment};
 pub use grid::{Cell, GridAction, GridWorld};
+pub use pendulum::{Pendulum, PendulumEpisode, PendulumState, PendulumStep};
+pub use ultrasound::{Contact, Frame, PhantomConfig, UltrasoundPhantom};

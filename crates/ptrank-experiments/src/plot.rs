@@ -34,7 +34,7 @@ pub fn grid_panels(
 
 /// Draws into a temporary file beside `path`, then renames it over `path` (no half-written
 /// figure is ever left behind).
-fn write_png(path: &Path, draw: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
+pub(crate) fn write_png(path: &Path, draw: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
     ensure_font();
     let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
     let tmp = dir.join(format!(".{}.tmp.png", path.file_name().and_then(|n| n.to_str()).unwrap_or("figure")));

@@ -36,6 +36,7 @@ pub mod maxent_sampled;
 pub mod mlp;
 pub mod model_file;
 pub mod neural;
+pub mod rating;
 pub mod saved;
 pub mod trex;
 
@@ -46,5 +47,6 @@ pub use ltr::{GpLtr, GpLtrConfig};
 pub use maxent::{GpMeIrl, GpMeIrlConfig};
 pub use neural::{MlPtrConfig, MlPtrVaeConfig, NeuralModel, NeuralRun, VaeConfig, VaeEncoder};
 pub use ptrank_core::RewardLearner;
+pub use rating::{Preference, Rating, RatingConfig, RatingModel, Winner};
 pub use saved::SavedModel;
 pub use trex::{Trex, TrexConfig};

@@ -2,9 +2,10 @@
 //!
 //! Demonstrators and planners: [`ValueIteration`] (greedy, finite-horizon or discounted, with a
 //! risk-aware reward `mean + κ·std`), [`soft_value_iteration`] and [`visitation_frequencies`]
-//! for maximum-entropy IRL, the [`optimal_demonstration`] of the grid world, and
+//! for maximum-entropy IRL, the [`optimal_demonstration`] of the grid world,
 //! [`GpMpcExplorer`], the exploratory demonstrator of the paper's "Grid world — exploratory
-//! demonstrations".
+//! demonstrations", and [`BayesOptUcb`], the Bayesian-optimisation (UCB) scanning policy of
+//! "Active viewpoint selection", with an ask/tell interface for driving a robot.
 //!
 //! ```
 //! use ptrank_core::rng_from_seed;
@@ -17,10 +18,12 @@
 //! assert_eq!(path[0], (0, 0));
 //! ```
 
+pub mod bayes_opt;
 pub mod explorer;
 pub mod optimal;
 pub mod value_iteration;
 
+pub use bayes_opt::{BayesOptConfig, BayesOptUcb, Pose, Trace};
 pub use explorer::GpMpcExplorer;
 pub use optimal::optimal_demonstration;
 pub use value_iteration::{

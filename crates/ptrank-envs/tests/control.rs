@@ -1,0 +1,259 @@
+//! Pendulum-v1 and Acrobot-v1 against gymnasium's own transitions.
+//!
+//! The fixtures under `tests/fixtures/` were recorded with gymnasium 1.4.0 / NumPy 2.4.6 by
+//! `bench/fixtures/make_control_fixtures.py` (the first lines of each file name the versions):
+//! whole Pendulum episodes from recorded start states with float64 actions, and single Acrobot
+//! steps from set states. States and rewards must agree to 1e-9; the float32 observations must
+//! be the same float32 numbers.
+#![allow(clippy::unwrap_used)]
+
+use ptrank_core::rng_from_seed;
+use ptrank_envs::acrobot::{Acrobot, AcrobotAction, AcrobotDynamics, AcrobotEpisode, AcrobotState};
+use ptrank_envs::pendulum::{Pendulum, PendulumEpisode, PendulumState};
+use ptrank_envs::{Environment, check_environment};
+
+const TOLERANCE: f64 = 1e-9;
+
+/// The data rows of a fixture: `#` lines and the header dropped, fields split at commas.
+fn rows(text: &str) -> Vec<Vec<&str>> {
+    text.lines().filter(|l| !l.starts_with('#')).skip(1).map(|l| l.split(',').collect()).collect()
+}
+
+fn f64s(fields: &[&str]) -> Vec<f64> {
+    fields.iter().map(|v| v.parse().unwrap()).collect()
+}
+
+fn f32s(fields: &[&str]) -> Vec<f32> {
+    fields.iter().map(|v| v.parse().unwrap()).collect()
+}
+
+fn flag(field: &str) -> bool {
+    match field {
+        "0" => false,
+        "1" => true,
+        other => panic!("not a flag: {other}"),
+    }
+}
+
+/// Largest absolute difference, and the number of float32 values that differ at all.
+#[derive(Default, Debug)]
+struct Errors {
+    state: f64,
+    reward: f64,
+    observations_differing: usize,
+}
+
+impl Errors {
+    fn state(&mut self, ours: &[f64], theirs: &[f64]) {
+        for (a, b) in ours.iter().zip(theirs) {
+            self.state = self.state.max((a - b).abs());
+        }
+    }
+
+    fn observation(&mut self, ours: &[f32], theirs: &[f32]) {
+        assert_eq!(ours.len(), theirs.len());
+        self.observations_differing += ours.iter().zip(theirs).filter(|(a, b)| a != b).count();
+    }
+
+    fn reward(&mut self, ours: f64, theirs: f64) {
+        self.reward = self.reward.max((ours - theirs).abs());
+    }
+
+    fn assert_within(&self, what: &str) {
+        eprintln!("{what}: {self:?}");
+        assert!(self.state <= TOLERANCE && self.reward <= TOLERANCE, "{what}: {self:?}");
+        assert_eq!(self.observations_differing, 0, "{what}: {self:?}");
+    }
+}
+
+/// A Pendulum fixture row: episode, g, t, θ, θ̇, action, θ', θ̇', obs ×3, reward, terminated,
+/// truncated.
+struct PendulumRow {
+    episode: usize,
+    g: f64,
+    before: PendulumState,
+    action: f64,
+    after: [f64; 2],
+    observation: Vec<f32>,
+    reward: f64,
+    terminated: bool,
+    truncated: bool,
+}
+
+fn pendulum_rows() -> Vec<PendulumRow> {
+    rows(include_str!("fixtures/pendulum_v1.csv"))
+        .into_iter()
+        .map(|r| {
+            assert_eq!(r.len(), 14);
+            let x = f64s(&r[3..8]);
+            PendulumRow {
+                episode: r[0].parse().unwrap(),
+                g: r[1].parse().unwrap(),
+                before: PendulumState { theta: x[0], theta_dot: x[1], elapsed: r[2].parse().unwrap() },
+                action: x[2],
+                after: [x[3], x[4]],
+                observation: f32s(&r[8..11]),
+                reward: r[11].parse().unwrap(),
+                terminated: flag(r[12]),
+                truncated: flag(r[13]),
+            }
+        })
+        .collect()
+}
+
+#[test]
+fn pendulum_single_steps_match_gymnasium() {
+    let rows = pendulum_rows();
+    assert_eq!(rows.len(), 600);
+    let mut errors = Errors::default();
+    for row in &rows {
+        let env = Pendulum { g: row.g, ..Pendulum::default() };
+        let step = env.transition(&row.before, row.action);
+        errors.state(&[step.state.theta, step.state.theta_dot], &row.after);
+        errors.reward(step.reward, row.reward);
+        errors.observation(&step.observation, &row.observation);
+        assert_eq!((step.terminated, step.truncated), (row.terminated, row.truncated), "t = {}", row.before.elapsed);
+    }
+    errors.assert_within("Pendulum-v1 single steps");
+}
+
+#[test]
+fn pendulum_whole_episodes_match_gymnasium() {
+    let rows = pendulum_rows();
+    let mut errors = Errors::default();
+    for episode in 0..3 {
+        let steps: Vec<&PendulumRow> = rows.iter().filter(|r| r.episode == episode).collect();
+        assert_eq!(steps.len(), 200);
+        let env = Pendulum { g: steps[0].g, ..Pendulum::default() };
+        // Only the recorded start state and the actions go in; every later state is ours.
+        let mut run = PendulumEpisode::new(env, steps[0].before);
+        for row in &steps {
+            let step = run.step(row.action);
+            errors.state(&[step.state.theta, step.state.theta_dot], &row.after);
+            errors.reward(step.reward, row.reward);
+            errors.observation(&step.observation, &row.observation);
+            assert_eq!((step.terminated, step.truncated), (row.terminated, row.truncated));
+        }
+        assert!(steps[199].truncated && run.state().elapsed == 200);
+    }
+    errors.assert_within("Pendulum-v1 whole episodes");
+}
+
+#[test]
+fn acrobot_single_steps_match_gymnasium() {
+    let rows = rows(include_str!("fixtures/acrobot_v1.csv"));
+    assert_eq!(rows.len(), 200);
+    let mut errors = Errors::default();
+    let (mut terminal, mut nips) = (0, 0);
+    let mut rng = rng_from_seed(0);
+    for r in &rows {
+        assert_eq!(r.len(), 18);
+        let dynamics = match r[0] {
+            "book" => AcrobotDynamics::Book,
+            "nips" => AcrobotDynamics::Nips,
+            other => panic!("unknown dynamics {other}"),
+        };
+        nips += usize::from(dynamics == AcrobotDynamics::Nips);
+        let s = f64s(&r[1..5]);
+        let action = AcrobotAction::from_index(r[5].parse().unwrap()).unwrap();
+        let mut run = AcrobotEpisode::new(
+            Acrobot { dynamics, ..Acrobot::default() },
+            AcrobotState { theta1: 0.0, theta2: 0.0, dtheta1: 0.0, dtheta2: 0.0, elapsed: 0 },
+        );
+        // gymnasium's `env.unwrapped.state = s`.
+        run.set_state(AcrobotState { theta1: s[0], theta2: s[1], dtheta1: s[2], dtheta2: s[3], elapsed: 0 });
+        let step = run.step(action, &mut rng);
+        let n = step.state;
+        errors.state(&[n.theta1, n.theta2, n.dtheta1, n.dtheta2], &f64s(&r[6..10]));
+        errors.observation(&step.observation, &f32s(&r[10..16]));
+        errors.reward(step.reward, r[16].parse().unwrap());
+        assert_eq!(step.terminated, flag(r[17]));
+        terminal += usize::from(step.terminated);
+    }
+    // The fixture exercises both equations and the terminal test.
+    assert!(terminal > 10 && nips > 10, "terminal {terminal}, nips {nips}");
+    errors.assert_within("Acrobot-v1 single steps");
+}
+
+#[test]
+fn both_pass_the_environment_checker() {
+    check_environment(&Pendulum::default(), 1).unwrap();
+    check_environment(&Pendulum { g: 9.81, torque_levels: 3, ..Pendulum::default() }, 2).unwrap();
+    check_environment(&Acrobot::default(), 3).unwrap();
+    check_environment(&Acrobot { dynamics: AcrobotDynamics::Nips, ..Acrobot::default() }, 4).unwrap();
+    assert!(check_environment(&Pendulum { torque_levels: 0, ..Pendulum::default() }, 5).is_err());
+}
+
+#[test]
+fn episodes_are_truncated_at_gymnasiums_time_limits() {
+    let pendulum = Pendulum::default();
+    let mut s = pendulum.reset(&mut rng_from_seed(6));
+    for t in 1..=200 {
+        let (next, _, done) = pendulum.step(&s, 0.0);
+        assert_eq!(done, t == 200, "step {t}");
+        s = next;
+    }
+    // From rest with no torque the acrobot never swings up, so it runs into the limit.
+    let acrobot = Acrobot::default();
+    let mut s = acrobot.reset(&mut rng_from_seed(7));
+    for t in 1..=500 {
+        let step = acrobot.transition(&s, AcrobotAction::NoTorque);
+        assert!(!step.terminated);
+        assert_eq!(step.truncated, t == 500, "step {t}");
+        s = step.state;
+    }
+}
+
+#[test]
+fn resets_follow_gymnasiums_distributions() {
+    let (pendulum, acrobot) = (Pendulum::default(), Acrobot::default());
+    let mut rng = rng_from_seed(8);
+    let (mut theta_max, mut speed_max, mut acrobot_max) = (0.0f64, 0.0f64, 0.0f64);
+    for _ in 0..2000 {
+        let p = pendulum.reset(&mut rng);
+        assert!((-std::f64::consts::PI..std::f64::consts::PI).contains(&p.theta) && p.elapsed == 0);
+        assert!((-1.0..1.0).contains(&p.theta_dot));
+        (theta_max, speed_max) = (theta_max.max(p.theta.abs()), speed_max.max(p.theta_dot.abs()));
+        let a = acrobot.reset(&mut rng);
+        for v in [a.theta1, a.theta2, a.dtheta1, a.dtheta2] {
+            assert!(v.abs() <= 0.1 && v == v as f32 as f64, "{v}");
+            acrobot_max = acrobot_max.max(v.abs());
+        }
+    }
+    // The whole ranges are used.
+    assert!(theta_max > 3.1 && speed_max > 0.99 && acrobot_max > 0.099);
+    assert_eq!(pendulum.reset(&mut rng_from_seed(9)), pendulum.reset(&mut rng_from_seed(9)));
+}
+
+#[test]
+fn pendulum_clips_the_torque() {
+    let env = Pendulum::default();
+    let s = PendulumState { theta: 1.0, theta_dot: -0.5, elapsed: 3 };
+    assert_eq!(env.transition(&s, 7.0), env.transition(&s, 2.0));
+    assert_eq!(env.transition(&s, -2.5), env.transition(&s, -2.0));
+    assert_ne!(env.transition(&s, 1.0), env.transition(&s, 2.0));
+    // and the speed
+    let fast = PendulumState { theta: 1.5, theta_dot: 7.9, elapsed: 0 };
+    assert_eq!(env.transition(&fast, 2.0).state.theta_dot, 8.0);
+}
+
+#[test]
+fn acrobot_torque_noise_is_drawn_by_the_episode_only() {
+    let state = AcrobotState { theta1: 0.3, theta2: -0.2, dtheta1: 0.1, dtheta2: 0.0, elapsed: 0 };
+    let noisy = Acrobot { torque_noise_max: 0.5, ..Acrobot::default() };
+    let exact = noisy.transition(&state, AcrobotAction::PositiveTorque);
+    let run =
+        |seed| AcrobotEpisode::new(noisy.clone(), state).step(AcrobotAction::PositiveTorque, &mut rng_from_seed(seed));
+    assert_eq!(run(1), run(1));
+    assert_ne!(run(1).state, exact.state);
+    // The noise stays within ±0.5 N m: the result lies between the steps with torques 0.5 and 1.5.
+    let (low, high) = (noisy.transition_with_torque(&state, 0.5), noisy.transition_with_torque(&state, 1.5));
+    let d = run(1).state.dtheta2;
+    assert!(d > low.state.dtheta2.min(high.state.dtheta2) && d < low.state.dtheta2.max(high.state.dtheta2));
+    // Without noise the episode draws nothing and equals the pure step.
+    let quiet = Acrobot::default();
+    assert_eq!(
+        AcrobotEpisode::new(quiet.clone(), state).step(AcrobotAction::PositiveTorque, &mut rng_from_seed(1)),
+        quiet.transition(&state, AcrobotAction::PositiveTorque)
+    );
+}
