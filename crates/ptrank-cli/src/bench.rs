@@ -33,6 +33,8 @@ pub enum BenchCommand {
     MlPtrVae(crate::bench_neural::MlPtrVaeBenchArgs),
     /// Seconds for ML-PTR training steps on state vectors (the RewardNet).
     MlPtr(crate::bench_neural::MlPtrBenchArgs),
+    /// Images per second of the ultrasound phantom's renderer.
+    Phantom(crate::bench_neural::PhantomBenchArgs),
 }
 
 /// Arguments of `bench gp-ptr`.
@@ -471,5 +473,6 @@ pub fn run(cmd: &BenchCommand) -> Result<()> {
         BenchCommand::Compare(a) => run_compare(a),
         BenchCommand::MlPtrVae(a) => crate::bench_neural::run_ml_ptr_vae(a),
         BenchCommand::MlPtr(a) => crate::bench_neural::run_ml_ptr(a),
+        BenchCommand::Phantom(a) => crate::bench_neural::run_phantom(a),
     }
 }

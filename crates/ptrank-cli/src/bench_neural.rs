@@ -1,5 +1,6 @@
 //! `ptrank bench ml-ptr-vae` and `ptrank bench ml-ptr`: seconds per training step of the neural
-//! learners on synthetic data, for the side-by-side with PyTorch (bench/torch_neural.py).
+//! learners on synthetic data, for the side-by-side with PyTorch (bench/torch_neural.py); and
+//! `ptrank bench phantom`: the ultrasound renderer's images/s.
 
 use std::time::Instant;
 
@@ -81,7 +82,7 @@ fn one_epoch(batch: usize, optimizer: OptimizerKind, weight_decay: f64) -> Train
 }
 
 fn print_line(mode: &str, fields: serde_json::Value) {
-    let mut obj = serde_json::json!({ "peer": "ptrank", "backend": "burn 0.22.1", "mode": mode });
+    let mut obj = serde_json::json!({ "peer": "ptrank", "mode": mode });
     if let (Some(o), Some(f)) = (obj.as_object_mut(), fields.as_object()) {
         o.extend(f.clone());
     }
@@ -110,10 +111,10 @@ pub fn run_ml_ptr_vae(a: &MlPtrVaeBenchArgs) -> Result<()> {
     print_line(
         "ml-ptr-vae",
         serde_json::json!({
-            "device": a.device, "pairs": a.pairs, "image_size": a.image_size, "steps": a.steps,
+            "backend": "burn 0.22.1", "device": a.device, "pairs": a.pairs, "image_size": a.image_size, "steps": a.steps,
             "seconds_per_step": s, "images_per_second": (2 * a.pairs) as f64 / s,
             "peak_rss_mib": crate::bench::peak_rss_mib(),
-            "threads": std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1),
+            "threads": rayon_threads(),
         }),
     );
     Ok(())
@@ -137,10 +138,54 @@ pub fn run_ml_ptr(a: &MlPtrBenchArgs) -> Result<()> {
     print_line(
         "ml-ptr",
         serde_json::json!({
-            "device": a.device, "pairs": a.pairs, "dim": a.dim, "steps": a.steps,
+            "backend": "burn 0.22.1", "device": a.device, "pairs": a.pairs, "dim": a.dim, "steps": a.steps,
             "seconds_total": total, "seconds_per_step": total / a.steps as f64,
             "peak_rss_mib": crate::bench::peak_rss_mib(),
         }),
     );
     Ok(())
+}
+
+/// Arguments of `bench phantom`.
+#[derive(Debug, Args)]
+pub struct PhantomBenchArgs {
+    /// Frames rendered (single-threaded, then in parallel).
+    #[arg(long, default_value_t = 2000)]
+    pub frames: usize,
+    /// Phantom seed.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+}
+
+/// Runs `bench phantom`: images/s of the ultrasound renderer at poses across its search volume.
+pub fn run_phantom(a: &PhantomBenchArgs) -> Result<()> {
+    use ptrank_envs::ultrasound::{PhantomConfig, UltrasoundPhantom};
+    let phantom = UltrasoundPhantom::new(&PhantomConfig::default(), a.seed)?;
+    let (lo, hi) = phantom.search_volume();
+    let mut rng = rng_from_seed(a.seed);
+    let poses: Vec<[f64; 3]> =
+        (0..a.frames.max(1)).map(|_| [0, 1, 2].map(|i| rng.random_range(lo[i]..hi[i]))).collect();
+    let start = Instant::now();
+    let mut checksum = 0.0f64;
+    for p in &poses {
+        checksum += phantom.render(*p).quality;
+    }
+    let single = poses.len() as f64 / start.elapsed().as_secs_f64();
+    let start = Instant::now();
+    let frames = phantom.render_batch(&poses);
+    let batch = poses.len() as f64 / start.elapsed().as_secs_f64();
+    checksum -= frames.iter().map(|f| f.quality).sum::<f64>();
+    print_line(
+        "phantom",
+        serde_json::json!({
+            "frames": poses.len(), "image_size": phantom.config().image_size,
+            "images_per_second_single_thread": single, "images_per_second_batch": batch,
+            "threads": rayon_threads(), "batch_matches_single": checksum.abs() < 1e-9,
+        }),
+    );
+    Ok(())
+}
+
+fn rayon_threads() -> usize {
+    std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
 }
