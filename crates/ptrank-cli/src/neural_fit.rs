@@ -102,6 +102,14 @@ pub fn handles(learner: Learner) -> bool {
 
 /// Runs `ptrank fit` for a neural or VAE* learner.
 pub fn run(args: &FitArgs) -> Result<()> {
+    // Ctrl-C asks the training loop to stop after its current step, write a checkpoint and the
+    // model reached so far. Installed first, so an early Ctrl-C is never lost.
+    let stop = Arc::new(AtomicBool::new(false));
+    {
+        let stop = stop.clone();
+        // A second handler cannot be installed in one process; the first one stays in force.
+        let _ = ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst));
+    }
     if args.inducing.is_some() || args.iterations.is_some() || args.grid_size.is_some() {
         bail!("--inducing, --iterations and --grid-size do not apply to {:?}", args.learner);
     }
@@ -132,12 +140,6 @@ pub fn run(args: &FitArgs) -> Result<()> {
         Some(p) => Some(Comparisons::read_csv(p, &demos)?),
         None => None,
     };
-    let stop = Arc::new(AtomicBool::new(false));
-    {
-        let stop = stop.clone();
-        // A second handler cannot be installed in one process; the first one stays in force.
-        let _ = ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst));
-    }
     let mut observer = Interruptible { bar: BarObserver::new(&format!("{:?}", args.learner), 1), stop };
     let mut run = NeuralRun {
         checkpoints: Checkpointing { dir: n.checkpoint.clone(), every: n.checkpoint_every, resume: n.resume },

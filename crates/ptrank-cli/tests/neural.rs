@@ -202,3 +202,32 @@ fn neural_bad_inputs_are_refused_in_one_line() {
     std::fs::write(csv.join("a.csv"), "x,y\n0,0\n1,1\n2,2\n").unwrap();
     refused(&["fit", "--demos", s(&csv), "--learner", "ml-ptr-vae", "--out", o], "image frames");
 }
+
+#[test]
+fn ctrl_c_stops_cleanly_with_a_usable_checkpoint_and_model() {
+    let dir = tempfile::tempdir().unwrap();
+    let (demos, _) = blob_demos(dir.path());
+    let model = dir.path().join("model");
+    let ckpt = dir.path().join("ckpt");
+    let mut args = vec![
+        "fit", "--demos", s(&demos), "--learner", "ml-ptr", "--epochs", "100000", "--out", s(&model), "--checkpoint",
+        s(&ckpt),
+    ];
+    args.extend(SMALL);
+    let child = Command::new(env!("CARGO_BIN_EXE_ptrank"))
+        .args(&args)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_secs(3));
+    let status = Command::new("kill").args(["-INT", &child.id().to_string()]).status().unwrap();
+    assert!(status.success());
+    let out = child.wait_with_output().unwrap();
+    let stdout = ok(&out);
+    assert!(stdout.contains("stopped early: continue with --resume"), "{stdout}");
+    assert!(ckpt.join("state.json").is_file() && ckpt.join("net.bpk").is_file());
+    let json = std::fs::read_to_string(model.join("model.json")).unwrap();
+    assert!(json.contains("\"stopped_early\": true"), "{json}");
+    ok(&ptrank(&["predict", "--model", s(&model), "--obs", s(&demos)]));
+}
