@@ -100,8 +100,13 @@ pub fn run_ml_ptr_vae(a: &MlPtrVaeBenchArgs) -> Result<()> {
     let mut rng = rng_from_seed(1);
     let pixels = Array2::from_shape_fn((frames, a.image_size * a.image_size), |_| rng.random_range(0.0f32..1.0));
     let images = ImageSet::from_rows(pixels.view(), &[a.image_size, a.image_size], a.image_size)?;
-    let objective =
-        ImagePairs { images, pairs: random_pairs(frames, a.pairs * total, 2), ranking_weight: 1.0, seed: 3 };
+    let objective = ImagePairs {
+        images,
+        pairs: random_pairs(frames, a.pairs * total, 2),
+        ranking_weight: 1.0,
+        seed: 3,
+        reward_on_mean: false,
+    };
     let net = params::seeded(4, &device, |d| ImageRewardNet::new(&vae, true, d));
     let config = one_epoch(a.pairs, OptimizerKind::Adam, 0.0);
     let mut clock = StepClock { ends: Vec::new() };

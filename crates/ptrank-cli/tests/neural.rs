@@ -210,7 +210,16 @@ fn ctrl_c_stops_cleanly_with_a_usable_checkpoint_and_model() {
     let model = dir.path().join("model");
     let ckpt = dir.path().join("ckpt");
     let mut args = vec![
-        "fit", "--demos", s(&demos), "--learner", "ml-ptr", "--epochs", "100000", "--out", s(&model), "--checkpoint",
+        "fit",
+        "--demos",
+        s(&demos),
+        "--learner",
+        "ml-ptr",
+        "--epochs",
+        "100000",
+        "--out",
+        s(&model),
+        "--checkpoint",
         s(&ckpt),
     ];
     args.extend(SMALL);

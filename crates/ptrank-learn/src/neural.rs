@@ -168,6 +168,12 @@ pub struct MlPtrVaeConfig {
     pub vae: ConvVaeConfig,
     /// Weight of the ranking BCE against the VAE terms (the paper: 1).
     pub ranking_weight: f64,
+    /// Read the ranking rewards from the latent mean (the default) rather than from the
+    /// reparameterised sample. Predictions always use the mean; trained on samples while the
+    /// posterior is still wide (σ ≈ 1 early on), the head learns a noise-smoothed function whose
+    /// order at the mean can be reversed: on a moving-blob set, 3 epochs gave Kendall τ −0.78
+    /// from samples and +0.33 from the mean.
+    pub reward_on_mean: bool,
 }
 
 impl Default for MlPtrVaeConfig {
@@ -177,6 +183,7 @@ impl Default for MlPtrVaeConfig {
             train: image_train_default(),
             vae: ConvVaeConfig::default(),
             ranking_weight: 1.0,
+            reward_on_mean: true,
         }
     }
 }
@@ -269,7 +276,7 @@ impl MlPtrConfig {
         let frames = demos.total_frames();
         let (net, report) = if is_image_shape(demos.obs_shape()) {
             let images = images_of(demos, &self.vae)?;
-            let objective = ImagePairs { images, pairs, ranking_weight: 1.0, seed };
+            let objective = ImagePairs { images, pairs, ranking_weight: 1.0, seed, reward_on_mean: true };
             let net = params::seeded(seed, &device, |d| ImageRewardNet::new(&self.vae, false, d));
             let t = run.train(&objective, net, &self.images, seed)?;
             let r = report(&t, frames, objective.pairs.len(), start);
@@ -305,7 +312,13 @@ impl MlPtrVaeConfig {
         let seed = rng.next_u64();
         let device = run.device()?;
         let start = Instant::now();
-        let objective = ImagePairs { images, pairs, ranking_weight: self.ranking_weight, seed };
+        let objective = ImagePairs {
+            images,
+            pairs,
+            ranking_weight: self.ranking_weight,
+            seed,
+            reward_on_mean: self.reward_on_mean,
+        };
         let net = params::seeded(seed, &device, |d| ImageRewardNet::new(&self.vae, true, d));
         let t = run.train(&objective, net, &self.train, seed)?;
         let r = report(&t, demos.total_frames(), objective.pairs.len(), start);

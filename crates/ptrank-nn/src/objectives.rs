@@ -70,6 +70,8 @@ pub struct ImagePairs {
     pub ranking_weight: f64,
     /// Seed of the VAE noise.
     pub seed: u64,
+    /// With a decoder: read the ranking rewards from the latent mean instead of the sample.
+    pub reward_on_mean: bool,
 }
 
 impl Objective for ImagePairs {
@@ -97,10 +99,11 @@ impl Objective for ImagePairs {
             }
             Some(decoder) => {
                 let [rows, latent] = mean.dims();
+                let mean_for_reward = mean.clone();
                 let z =
                     reparameterise(mean.clone(), log_var.clone(), step_noise(self.seed, step, rows, latent, device));
                 let (recon, kl) = vae_terms(decoder.forward(z.clone()), x, mean, log_var);
-                let (r1, r2) = halves(net.head.forward(z), n);
+                let (r1, r2) = halves(net.head.forward(if self.reward_on_mean { mean_for_reward } else { z }), n);
                 let bce = pairwise_bce(r1, r2, g);
                 let recon = recon.sum() / n as f64;
                 let kl = kl.sum() / n as f64;

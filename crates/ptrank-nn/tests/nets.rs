@@ -159,8 +159,13 @@ fn ml_ptr_recovers_a_monotone_reward_on_a_moving_blob() {
     let images = ImageSet::from_rows(blob_frames(n, 32).view(), &[32, 32], 32).unwrap();
     let train_frames: Vec<usize> = (0..n).filter(|t| t % 3 != 1).collect();
     let held_out: Vec<usize> = (0..n).filter(|t| t % 3 == 1).collect();
-    let objective =
-        ImagePairs { images: images.clone(), pairs: later_pairs(&train_frames), ranking_weight: 1.0, seed: 5 };
+    let objective = ImagePairs {
+        images: images.clone(),
+        pairs: later_pairs(&train_frames),
+        ranking_weight: 1.0,
+        seed: 5,
+        reward_on_mean: true,
+    };
     let net = params::seeded(5, &ad, |d| ImageRewardNet::new(&small_vae(), false, d));
     let out = train(&objective, net, &config(6, 32, 1e-3), 5, &Checkpointing::default(), &ad, &mut Silent).unwrap();
     let rewards = saliency::image_rewards(&out.net, &images, &plain);

@@ -19,13 +19,17 @@
 //! ```
 
 pub mod bayes_opt;
+pub mod control_env;
 pub mod explorer;
 pub mod optimal;
+pub mod ppo;
 pub mod value_iteration;
 
 pub use bayes_opt::{BayesOptConfig, BayesOptUcb, Pose, Trace};
+pub use control_env::{Action, ActionSpace, ControlEnv, ControlStep};
 pub use explorer::GpMpcExplorer;
 pub use optimal::optimal_demonstration;
+pub use ppo::{LearnLog, Ppo, PpoConfig};
 pub use value_iteration::{
     Horizon, Plan, SoftPlan, TabularMdp, ValueIteration, grid_index, grid_rewards, grid_rewards_risk_aware, risk_aware,
     soft_value_iteration, visitation_frequencies,
