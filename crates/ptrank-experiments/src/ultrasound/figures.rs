@@ -30,20 +30,24 @@ pub fn agreement_bars(path: &Path, rows: &[(String, f64, f64)]) -> Result<()> {
         let mut chart = ChartBuilder::on(&root)
             .caption("Agreement with the rating model (held-out demonstrations)", ("sans-serif", 20))
             .margin(14)
-            .x_label_area_size(70)
+            .x_label_area_size(20)
             .y_label_area_size(50)
             .build_cartesian_2d(0.0..n as f64, -1.0..1.0)
             .map_err(err)?;
         chart
             .configure_mesh()
             .disable_x_mesh()
-            .x_labels(n)
-            .x_label_formatter(&|x| {
-                let i = x.floor() as usize;
-                rows.get(i).map(|r| r.0.clone()).unwrap_or_default()
-            })
-            .y_desc("τ (blue), ρ (orange)")
+            .x_labels(0)
+            .y_desc("Kendall τ-b (blue), Spearman ρ (orange)")
             .draw()
+            .map_err(err)?;
+        // One name under each pair of bars (plotters would pick its own, sparser, tick positions).
+        chart
+            .draw_series(
+                rows.iter()
+                    .enumerate()
+                    .map(|(i, r)| Text::new(r.0.clone(), (i as f64 + 0.1, -0.93), ("sans-serif", 13).into_font())),
+            )
             .map_err(err)?;
         for (i, (_, tau, rho)) in rows.iter().enumerate() {
             let x = i as f64;
