@@ -106,6 +106,7 @@ pub fn run_ml_ptr_vae(a: &MlPtrVaeBenchArgs) -> Result<()> {
         ranking_weight: 1.0,
         seed: 3,
         reward_on_mean: false,
+        joint: true,
     };
     let net = params::seeded(4, &device, |d| ImageRewardNet::new(&vae, true, d));
     let config = one_epoch(a.pairs, OptimizerKind::Adam, 0.0);

@@ -108,7 +108,14 @@ pub fn run(args: &FitArgs) -> Result<()> {
     {
         let stop = stop.clone();
         // A second handler cannot be installed in one process; the first one stays in force.
-        let _ = ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst));
+        let _ = ctrlc::set_handler(move || {
+            if stop.swap(true, Ordering::SeqCst) {
+                // A second Ctrl-C, or one outside a training loop that never looked: abort.
+                eprintln!("interrupted");
+                std::process::exit(130);
+            }
+            eprintln!("stopping after this step (Ctrl-C again to abort without writing)");
+        });
     }
     if args.inducing.is_some() || args.iterations.is_some() || args.grid_size.is_some() {
         bail!("--inducing, --iterations and --grid-size do not apply to {:?}", args.learner);

@@ -68,7 +68,7 @@ pub fn run(args: &SaliencyArgs) -> Result<()> {
     }
     let mut maps = Vec::new();
     for traj in demos.trajectories() {
-        maps.push(net.saliency(traj.obs()).map_err(|e| anyhow::anyhow!("{}: {e}", args.model.display()))?);
+        maps.push(net.saliency(traj.obs()).map_err(|e| anyhow::anyhow!("{}: {e}", args.obs.display()))?);
     }
     let mut written = 0;
     write_dir_atomically(&args.out, |tmp| {

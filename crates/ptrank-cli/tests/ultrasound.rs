@@ -86,7 +86,10 @@ fn quick_ultrasound_study_writes_every_output() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("study");
     let stdout = ok(&ptrank(&["reproduce", "ultrasound", "--quick", "--out", s(&out)]));
-    assert!(stdout.contains("GP-PTR-VAE*") && stdout.contains("0.254 ± 0.079"), "{stdout}");
+    assert!(
+        stdout.contains("| GP-PTR-VAE* |") && stdout.contains("| ptr | 2 |") && stdout.contains("| max-ent | 2 |"),
+        "{stdout}"
+    );
     for f in [
         "summary.md",
         "agreement.csv",

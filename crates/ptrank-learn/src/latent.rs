@@ -149,11 +149,15 @@ impl LatentConfig {
                 }
                 e
             }
-            None => self
-                .vae
-                .fit_run(demos, rng, run)?
-                .encoder()
-                .ok_or_else(|| Error::InvalidData("the trained VAE has no encoder".into()))?,
+            None => {
+                let vae = self.vae.fit_run(demos, rng, run)?;
+                if vae.report().stopped_early {
+                    return Err(Error::InvalidData(
+                        "the VAE's training was stopped early; nothing written (train it with --learner vae --checkpoint DIR, then pass --encoder)".into(),
+                    ));
+                }
+                vae.encoder().ok_or_else(|| Error::InvalidData("the trained VAE has no encoder".into()))?
+            }
         };
         let latent = latent_demos(&encoder, demos)?;
         let (reward, config) = match kind {
@@ -301,6 +305,9 @@ impl LatentModel {
             LatentKind::Trex => LatentReward::Trex(trex_from_files(&inner, inner_store, dir)?),
             LatentKind::Servo => {
                 let goals = inner_store.take("goals", &[None, Some(saved.latent)], &w)?;
+                if goals.shape()[0] == 0 {
+                    return Err(Error::format(&w, "servo-vae needs at least one goal latent"));
+                }
                 LatentReward::Servo(goals.into_dimensionality::<Ix2>().map_err(|e| Error::format(&w, e.to_string()))?)
             }
             LatentKind::GpMe => {

@@ -105,7 +105,10 @@ pub struct GpMeSampledConfig {
     pub iterations: usize,
     /// Adam learning rate.
     pub learning_rate: f64,
-    /// Length scales tried, as multiples of the median distance between inducing points.
+    /// Length scales, as multiples of the median distance between inducing points (the median
+    /// heuristic: 1). With several, the one with the highest penalised likelihood
+    /// Σ_d [R_d − log Ẑ_d] − ½ uᵀK⁻¹u wins; the GP's −½ log|K| is left out because it rewards a
+    /// near-singular K far more than ten demonstrations can outweigh.
     pub lengthscale_grid: Vec<f64>,
     /// Diagonal jitter of K_uu.
     pub jitter: f64,
@@ -118,7 +121,7 @@ impl Default for GpMeSampledConfig {
             background: 200,
             iterations: 400,
             learning_rate: 0.05,
-            lengthscale_grid: vec![0.125, 0.25, 0.5, 1.0, 2.0, 4.0],
+            lengthscale_grid: vec![1.0],
             jitter: 1e-6,
         }
     }
@@ -212,7 +215,8 @@ impl RewardLearner for GpMeSampledConfig {
             for i in 0..kuu.nrows() {
                 kuu[(i, i)] += self.jitter;
             }
-            let chol = Cholesky::new(&to_faer(kuu.view()), "K_uu").map_err(|e| Error::Numerical(e.to_string()))?;
+            // K_uu must factorise for the prior to be proper.
+            Cholesky::new(&to_faer(kuu.view()), "K_uu").map_err(|e| Error::Numerical(e.to_string()))?;
             let phi = rbf(x.view(), u.view(), l);
             let mut alpha = vec![0.0; u.nrows()];
             // log p(D | α) + log N(u = K α; 0, K) = Σ_d [R_d − log Ẑ_d] − ½ αᵀKα − ½ log|K|.
@@ -223,7 +227,7 @@ impl RewardLearner for GpMeSampledConfig {
                 let ka = kuu.dot(&a);
                 let grad = phi.t().dot(&Array1::from(g)) - &ka;
                 (v - 0.5 * a.dot(&ka), grad.to_vec())
-            }) - 0.5 * chol.log_det();
+            });
             if best.as_ref().is_none_or(|b| value > b.0) {
                 best = Some((value, l, Array1::from(alpha)));
             }

@@ -276,7 +276,7 @@ impl MlPtrConfig {
         let frames = demos.total_frames();
         let (net, report) = if is_image_shape(demos.obs_shape()) {
             let images = images_of(demos, &self.vae)?;
-            let objective = ImagePairs { images, pairs, ranking_weight: 1.0, seed, reward_on_mean: true };
+            let objective = ImagePairs { images, pairs, ranking_weight: 1.0, seed, reward_on_mean: true, joint: false };
             let net = params::seeded(seed, &device, |d| ImageRewardNet::new(&self.vae, false, d));
             let t = run.train(&objective, net, &self.images, seed)?;
             let r = report(&t, frames, objective.pairs.len(), start);
@@ -318,6 +318,7 @@ impl MlPtrVaeConfig {
             ranking_weight: self.ranking_weight,
             seed,
             reward_on_mean: self.reward_on_mean,
+            joint: true,
         };
         let net = params::seeded(seed, &device, |d| ImageRewardNet::new(&self.vae, true, d));
         let t = run.train(&objective, net, &self.train, seed)?;
@@ -387,7 +388,7 @@ pub struct VaeEncoder {
 impl Encoder for VaeEncoder {
     fn encode(&self, obs: ArrayView2<'_, f32>) -> Result<Array2<f64>> {
         let images = ImageSet::from_rows(obs, &self.obs_shape, self.vae.image_size)?;
-        let (z, latent) = saliency::encode_images(&self.encoder, &images, &Compute::Cpu.device()?);
+        let (z, latent) = saliency::encode_images(&self.encoder, &images, &Compute::Cpu.device()?)?;
         Array2::from_shape_vec((images.len(), latent), z.into_iter().map(f64::from).collect())
             .map_err(|e| Error::InvalidData(e.to_string()))
     }
@@ -494,7 +495,7 @@ impl NeuralModel {
             )));
         };
         let images = ImageSet::from_rows(obs, &self.obs_shape, vae.image_size)?;
-        let maps = saliency::image_saliency(net, &images, &Compute::Cpu.device()?);
+        let maps = saliency::image_saliency(net, &images, &Compute::Cpu.device()?)?;
         let side = vae.image_size;
         let n = images.len();
         let frames: Vec<f32> = (0..n).flat_map(|i| images.frame(i).to_vec()).collect();
@@ -562,9 +563,11 @@ impl RewardModel for NeuralModel {
     fn reward_batch(&self, x: ArrayView2<'_, f32>) -> Result<Array1<f64>> {
         let device = Compute::Cpu.device()?;
         let r = match &self.net {
-            NeuralNet::States(net, _) => saliency::state_rewards(net, &StateSet::from_rows(x)?, &device),
+            NeuralNet::States(net, _) => {
+                saliency::state_rewards(net, &StateSet::with_width(x, self.obs_shape.iter().product())?, &device)?
+            }
             NeuralNet::Images(net, vae) => {
-                saliency::image_rewards(net, &ImageSet::from_rows(x, &self.obs_shape, vae.image_size)?, &device)
+                saliency::image_rewards(net, &ImageSet::from_rows(x, &self.obs_shape, vae.image_size)?, &device)?
             }
             NeuralNet::Vae(..) => {
                 return Err(Error::InvalidData(

@@ -60,12 +60,16 @@ fn latent_learners_round_trip_and_servo_scores_final_frames_one() {
     cfg.vae.train.batch = 8;
     cfg.gp_ptr.advi.max_iterations = 300;
     cfg.gp_me.iterations = 100;
+    cfg.trex.epochs = 5;
+    cfg.trex.pairs = 50;
     cfg.deep_me.iterations = 100;
     let dir = tempfile::tempdir().unwrap();
     let mut rng = rng_from_seed(2);
     let mut run = NeuralRun::silent();
     let encoder = cfg.vae.fit_run(&demos, &mut rng, &mut run).unwrap().encoder().unwrap();
-    for kind in [LatentKind::GpPtr, LatentKind::Servo, LatentKind::Ltr, LatentKind::GpMe, LatentKind::DeepMe] {
+    for kind in
+        [LatentKind::GpPtr, LatentKind::Servo, LatentKind::Ltr, LatentKind::Trex, LatentKind::GpMe, LatentKind::DeepMe]
+    {
         let m = cfg.fit_run(kind, &demos, Some(encoder.clone()), &mut rng, &mut run).unwrap();
         let path = dir.path().join(kind.learner());
         let saved = SavedModel::Latent(m);

@@ -32,6 +32,13 @@ impl ImageSet {
         }
         let (h, w) = (shape[0], shape[1]);
         let color = shape.len() == 3;
+        if obs.ncols() != shape.iter().product::<usize>() {
+            return Err(Error::InvalidData(format!(
+                "observation rows hold {} values, but frames of shape {shape:?} need {}",
+                obs.ncols(),
+                shape.iter().product::<usize>()
+            )));
+        }
         let mut pixels = Vec::with_capacity(obs.nrows() * side * side);
         let mut gray = vec![0f32; h * w];
         for (t, row) in obs.rows().into_iter().enumerate() {
@@ -119,6 +126,14 @@ pub struct StateSet {
 }
 
 impl StateSet {
+    /// Rows of `obs` checked to have `dim` values each.
+    pub fn with_width(obs: ndarray::ArrayView2<'_, f32>, dim: usize) -> Result<Self> {
+        if obs.ncols() != dim {
+            return Err(Error::InvalidData(format!("states have {} values, the net expects {dim}", obs.ncols())));
+        }
+        Self::from_rows(obs)
+    }
+
     /// Rows of `obs`, checked finite.
     pub fn from_rows(obs: ndarray::ArrayView2<'_, f32>) -> Result<Self> {
         if let Some(bad) = obs.iter().find(|v| !v.is_finite()) {

@@ -72,6 +72,8 @@ pub struct ImagePairs {
     pub seed: u64,
     /// With a decoder: read the ranking rewards from the latent mean instead of the sample.
     pub reward_on_mean: bool,
+    /// The net has a decoder (ML-PTR-VAE); names checkpoints apart from ML-PTR's.
+    pub joint: bool,
 }
 
 impl Objective for ImagePairs {
@@ -118,7 +120,13 @@ impl Objective for ImagePairs {
     }
 
     fn name(&self) -> String {
-        format!("ml-ptr/images:{}", self.images.side())
+        format!(
+            "{}/images:{}/ranking_weight:{}/reward_on_mean:{}",
+            if self.joint { "ml-ptr-vae" } else { "ml-ptr" },
+            self.images.side(),
+            self.ranking_weight,
+            self.reward_on_mean
+        )
     }
 }
 

@@ -61,6 +61,8 @@ impl ModuleVisitor for Collect {
     fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
         let t = param.transform_for_save().val();
         let shape = t.dims().to_vec();
+        // A float parameter always reads back as f32 on the backends we build; an empty array
+        // here would be refused by `import` (shape mismatch), never loaded silently.
         let values = t.try_into_vec_as::<f32>().unwrap_or_default();
         self.out.insert(self.path.join("."), NamedArray { shape, values });
     }

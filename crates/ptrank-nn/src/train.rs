@@ -160,24 +160,26 @@ fn load_checkpoint<N: Module>(
     let text = std::fs::read_to_string(&spath).map_err(|e| Error::io(&spath, e))?;
     let state: CheckpointState =
         serde_json::from_str(&text).map_err(|e| Error::format(&spath, format!("not a ptrank checkpoint ({e})")))?;
+    // Everything but the number of epochs must match: a resumed run may only run longer.
     let same = state.objective == expect.objective
         && state.seed == expect.seed
         && state.items == expect.items
-        && state.config.batch == config.batch
-        && state.config.optimizer == config.optimizer;
+        && TrainConfig { epochs: config.epochs, ..state.config.clone() } == *config;
     if !same {
         return Err(Error::format(
             &spath,
             format!(
-                "checkpoint is of another run ({} on {} items, seed {}, batch {}); this run is {} on {} items, seed {}, batch {}",
+                "checkpoint is of another run ({} on {} items, seed {}, batch {}, lr {}); this run is {} on {} items, seed {}, batch {}, lr {} (only epochs may change on resume)",
                 state.objective,
                 state.items,
                 state.seed,
                 state.config.batch,
+                state.config.learning_rate,
                 expect.objective,
                 expect.items,
                 expect.seed,
-                config.batch
+                config.batch,
+                config.learning_rate
             ),
         ));
     }

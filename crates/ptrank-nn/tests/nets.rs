@@ -165,16 +165,17 @@ fn ml_ptr_recovers_a_monotone_reward_on_a_moving_blob() {
         ranking_weight: 1.0,
         seed: 5,
         reward_on_mean: true,
+        joint: false,
     };
     let net = params::seeded(5, &ad, |d| ImageRewardNet::new(&small_vae(), false, d));
     let out = train(&objective, net, &config(6, 32, 1e-3), 5, &Checkpointing::default(), &ad, &mut Silent).unwrap();
-    let rewards = saliency::image_rewards(&out.net, &images, &plain);
+    let rewards = saliency::image_rewards(&out.net, &images, &plain).unwrap();
     let held: Vec<f32> = held_out.iter().map(|&t| rewards[t]).collect();
     let time: Vec<f32> = held_out.iter().map(|&t| t as f32).collect();
     let rho = spearman(&held, &time);
     assert!(rho >= 0.9, "held-out Spearman {rho}");
     // Saliency: one map per frame, largest where the blob is.
-    let sal = saliency::image_saliency(&out.net, &images, &plain);
+    let sal = saliency::image_saliency(&out.net, &images, &plain).unwrap();
     assert_eq!(sal.len(), n * 32 * 32);
     assert!(sal.iter().all(|v| v.is_finite() && *v >= 0.0) && sal.iter().any(|v| *v > 0.0));
 }
@@ -205,8 +206,8 @@ fn same_seed_same_weights_and_save_load_same_predictions() {
     // Export → import into a fresh net ⇒ the same rewards.
     let fresh = params::seeded(99, &plain, |d| RewardMlp::new(3, &RewardMlpConfig::default(), d));
     let loaded = params::import(fresh, params::export(&a), std::path::Path::new("test")).unwrap();
-    let r1 = saliency::state_rewards(&a, &objective.states, &plain);
-    let r2 = saliency::state_rewards(&loaded, &objective.states, &plain);
+    let r1 = saliency::state_rewards(&a, &objective.states, &plain).unwrap();
+    let r2 = saliency::state_rewards(&loaded, &objective.states, &plain).unwrap();
     assert_eq!(r1, r2);
     // A misshapen array is refused with its name.
     let mut arrays = params::export(&a);

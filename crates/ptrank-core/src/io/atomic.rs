@@ -34,7 +34,13 @@ pub fn write_dir_atomically(path: &Path, fill: impl FnOnce(&Path) -> Result<()>)
             tempfile::Builder::new().prefix(".ptrank-old-").tempdir_in(parent).map_err(|e| Error::io(parent, e))?;
         let backup = old.path().join("previous");
         std::fs::rename(path, &backup).map_err(|e| Error::io(path, e))?;
-        std::fs::rename(tmp.keep(), path).map_err(|e| Error::io(path, e))?;
+        let fresh = tmp.keep();
+        if let Err(e) = std::fs::rename(&fresh, path) {
+            // Put the previous folder back rather than lose it with the backup's TempDir.
+            let _ = std::fs::rename(&backup, path);
+            let _ = std::fs::remove_dir_all(&fresh);
+            return Err(Error::io(path, e));
+        }
     } else {
         std::fs::rename(tmp.keep(), path).map_err(|e| Error::io(path, e))?;
     }

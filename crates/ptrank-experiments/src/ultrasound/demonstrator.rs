@@ -190,7 +190,9 @@ pub fn demonstrate(
                         // Back to the best view found so far, and homing in again from there.
                         phase = Phase::Greedy;
                         since_best = 0;
-                        q = s.visit(best.0);
+                        if s.demo.frames.len() < stop_at {
+                            q = s.visit(best.0);
+                        }
                     }
                 } else if q > config.see_threshold {
                     phase = Phase::Greedy;

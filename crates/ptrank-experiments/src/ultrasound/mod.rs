@@ -54,7 +54,7 @@ pub fn simulate(config: &SimulateConfig, seed: u64) -> Result<Vec<ScanDemo>> {
         .into_par_iter()
         .map(|d| {
             let phantom = UltrasoundPhantom::new(&config.phantom, demo_phantom_seed(seed, d))?;
-            let mut rng = rng_from_seed(seed ^ 0x5eed_0000_0000 ^ d as u64);
+            let mut rng = rng_from_seed(demo_phantom_seed(seed, d).wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ 0x5eed);
             demonstrate(&phantom, &config.demonstrator, &mut rng)
         })
         .collect()

@@ -79,8 +79,8 @@ pub fn write(out: &Path, study: &UltrasoundStudy, seed: u64, r: &StudyResults) -
         let mut t =
             String::from("reward,trial,phantom_seed,steps,converged,final_x,final_y,final_z,final_quality,rating\n");
         let mut tr = String::from("reward,trial,step,x,y,z,reward_value\n");
-        for (k, trial) in r.trials.iter().enumerate() {
-            let p = trial.final_pose;
+        for trial in &r.trials {
+            let (k, p) = (trial.index, trial.final_pose);
             let _ = writeln!(
                 t,
                 "{},{k},{},{},{},{},{},{},{},{}",
@@ -120,9 +120,8 @@ pub fn write(out: &Path, study: &UltrasoundStudy, seed: u64, r: &StudyResults) -
         let series: Vec<Series> = r
             .trials
             .iter()
-            .enumerate()
-            .map(|(k, t)| Series {
-                name: format!("{} {}", t.reward, k / 2),
+            .map(|t| Series {
+                name: format!("{} {}", t.reward, t.index),
                 points: t.visits.iter().enumerate().map(|(i, v)| (i as f64, v.1)).collect(),
             })
             .collect();

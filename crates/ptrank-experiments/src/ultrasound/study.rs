@@ -19,6 +19,7 @@ use ptrank_learn::latent::LatentKind;
 use ptrank_learn::rating::{RatingConfig, RatingModel, simulate_comparisons};
 use ptrank_learn::{LatentConfig, MlPtrConfig, MlPtrVaeConfig, NeuralRun, SavedModel, VaeConfig};
 use ptrank_policy::bayes_opt::{BayesOptConfig, BayesOptUcb};
+use rand::RngExt;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -168,6 +169,8 @@ pub struct AgreementRow {
 pub struct Trial {
     /// `ptr` or `max-ent`.
     pub reward: &'static str,
+    /// Trial number (the two rewards' trial k scan the same phantom).
+    pub index: usize,
     /// Phantom seed.
     pub phantom_seed: u64,
     /// (pose, reward) per visited frame.
@@ -325,7 +328,7 @@ pub fn run_study(study: &UltrasoundStudy, seed: u64, say: &(dyn Fn(&str) + Sync)
             let phantom_seed = trial_phantom_seed(seed, k);
             let phantom = UltrasoundPhantom::new(&s.simulate.phantom, phantom_seed)?;
             let ScanOutcome { visits, converged, final_pose, policy: bo } =
-                scan_trial(model, &phantom, &s.scan, seed ^ k as u64)?;
+                scan_trial(model, &phantom, &s.scan, method_rng(seed, &format!("scan {k}")).random())?;
             let frame = phantom.render(final_pose);
             let (lo, hi) = phantom.search_volume();
             let xs: Vec<f64> = (0..25).map(|i| lo[0] + (hi[0] - lo[0]) * i as f64 / 24.0).collect();
@@ -334,6 +337,7 @@ pub fn run_study(study: &UltrasoundStudy, seed: u64, say: &(dyn Fn(&str) + Sync)
             let (mean, _) = bo.posterior(&grid)?;
             Ok(Trial {
                 reward,
+                index: k,
                 phantom_seed,
                 visits,
                 converged,
@@ -354,10 +358,8 @@ pub fn run_study(study: &UltrasoundStudy, seed: u64, say: &(dyn Fn(&str) + Sync)
     for (i, _) in trials.iter().enumerate() {
         let me = n_test + i;
         for _ in 0..s.annotators.per_final_image {
-            let other = rand::RngExt::random_range(&mut ann_rng, 0..pool_quality.len());
-            if other == me {
-                continue;
-            }
+            // Against held-out frames only, as the rating model's scale is anchored by them.
+            let other = rand::RngExt::random_range(&mut ann_rng, 0..n_test);
             let extra =
                 simulate_comparisons(&[pool_quality[me], pool_quality[other]], 1, s.annotators.noise, &mut ann_rng);
             for (a, b, a_wins) in extra {
