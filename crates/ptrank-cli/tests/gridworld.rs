@@ -3,20 +3,9 @@
 #![allow(clippy::unwrap_used)]
 
 use std::path::Path;
-use std::process::{Command, Output};
 
-fn ptrank(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_ptrank")).args(args).output().expect("run ptrank")
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
-
-fn ok(out: &Output) -> String {
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    String::from_utf8_lossy(&out.stdout).into_owned()
-}
+mod common;
+use common::{ok, ptrank, s};
 
 /// A study small enough for CI: 6×6 grids, short fits.
 fn smoke_config(dir: &Path) -> std::path::PathBuf {

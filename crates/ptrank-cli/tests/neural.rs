@@ -4,23 +4,13 @@
 #![allow(clippy::unwrap_used)]
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Command;
 
 use ndarray::{Array1, Array3};
 use ndarray_npy::NpzWriter;
 
-fn ptrank(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_ptrank")).args(args).output().expect("run ptrank")
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
-
-fn ok(out: &Output) -> String {
-    assert!(out.status.success(), "stderr: {}", String::from_utf8_lossy(&out.stderr));
-    String::from_utf8_lossy(&out.stdout).to_string()
-}
+mod common;
+use common::{ok, ptrank, s};
 
 /// Three demonstrations of a bright blob moving right on 32×32 frames, as a ptrank `.npz`, and
 /// the blob's column as ground truth.

@@ -3,21 +3,8 @@
 
 #![allow(clippy::unwrap_used)]
 
-use std::path::Path;
-use std::process::{Command, Output};
-
-fn ptrank(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_ptrank")).args(args).output().expect("run ptrank")
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
-
-fn ok(out: &Output) -> String {
-    assert!(out.status.success(), "stderr: {}", String::from_utf8_lossy(&out.stderr));
-    String::from_utf8_lossy(&out.stdout).to_string()
-}
+mod common;
+use common::{ok, ptrank, s};
 
 #[test]
 fn simulate_fit_scan_end_to_end() {
