@@ -5,8 +5,8 @@
 use std::path::Path;
 
 use ndarray::{Array1, Array2, array};
-use ndarray_npy::NpzWriter;
-use ptrank_core::io::npz::write_npz;
+use ndarray_npy::{NpzReader, NpzWriter};
+use ptrank_core::io::npz::{write_imitation_npz, write_npz};
 use ptrank_core::io::{ReadOptions, RewardRow, read_demonstrations, read_truth_csv, write_reward_csv};
 use ptrank_core::{Demonstrations, Trajectory};
 
@@ -129,4 +129,68 @@ fn reward_and_truth_csvs() {
     assert_eq!(rows[1].value, -3.0);
     std::fs::write(&t, "demo,t\n0,0\n").unwrap();
     assert!(read_truth_csv(&t).unwrap_err().to_string().contains("`value`"));
+}
+
+fn control_like_demos() -> Demonstrations {
+    // Two episodes of 3 and 2 transitions: 4 and 3 observations, actions/rewards per transition.
+    let make = |frames: usize, offset: f32| {
+        let obs = Array2::from_shape_fn((frames, 2), |(i, j)| offset + i as f32 + 0.5 * j as f32);
+        let acts = Array2::from_shape_fn((frames - 1, 3), |(i, j)| if j == i % 3 { 1.0 } else { 0.0 });
+        let rews = Array1::from_shape_fn(frames - 1, |i| -(offset as f64) - i as f64);
+        Trajectory::from_states(obs).unwrap().with_actions(acts).unwrap().with_rewards(rews).unwrap()
+    };
+    Demonstrations::new(vec![make(4, 0.0), make(3, 10.0)]).unwrap()
+}
+
+#[test]
+fn ptrank_npz_keeps_per_transition_actions_and_rewards() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("control.npz");
+    let demos = control_like_demos();
+    write_npz(&p, &demos).unwrap();
+    let back = read_demonstrations(&p, &ReadOptions::default()).unwrap();
+    for (a, b) in demos.trajectories().iter().zip(back.trajectories()) {
+        assert_eq!(a.obs(), b.obs());
+        assert_eq!(a.actions().unwrap(), b.actions().unwrap());
+        assert_eq!(a.rewards().unwrap(), b.rewards().unwrap());
+    }
+    assert_eq!(back.trajectories()[1].actions().unwrap().nrows(), 2);
+}
+
+#[test]
+fn imitation_npz_written_by_us_reads_back() {
+    let dir = tempfile::tempdir().unwrap();
+    let demos = control_like_demos();
+    for discrete in [false, true] {
+        let p = dir.path().join(format!("imitation-{discrete}.npz"));
+        write_imitation_npz(&p, &demos, &[true, false], discrete).unwrap();
+        let back = read_demonstrations(&p, &ReadOptions::default()).unwrap();
+        assert_eq!(back.len(), 2);
+        for (a, b) in demos.trajectories().iter().zip(back.trajectories()) {
+            assert_eq!(a.obs(), b.obs());
+            assert_eq!(a.rewards().unwrap(), b.rewards().unwrap());
+            let acts = b.actions().unwrap();
+            if discrete {
+                // Indices of the one-hot rows.
+                let idx: Vec<f32> = a
+                    .actions()
+                    .unwrap()
+                    .rows()
+                    .into_iter()
+                    .map(|r| r.iter().position(|&v| v == 1.0).unwrap() as f32)
+                    .collect();
+                assert_eq!(acts.column(0).to_vec(), idx);
+            } else {
+                assert_eq!(a.actions().unwrap(), acts);
+            }
+        }
+        let mut npz = NpzReader::new(std::fs::File::open(&p).unwrap()).unwrap();
+        let terminal: Array1<bool> = npz.by_name("terminal").unwrap();
+        assert_eq!(terminal.to_vec(), vec![true, false]);
+        let indices: Array1<i64> = npz.by_name("indices").unwrap();
+        assert_eq!(indices.to_vec(), vec![3]);
+        let infos: Array1<i8> = npz.by_name("infos").unwrap();
+        assert_eq!(infos.len(), 5);
+    }
+    assert!(write_imitation_npz(&dir.path().join("x.npz"), &demos, &[true], false).is_err());
 }

@@ -20,6 +20,7 @@
 
 pub mod bayes_opt;
 pub mod control_env;
+pub mod episodes;
 pub mod explorer;
 pub mod optimal;
 pub mod ppo;
@@ -27,6 +28,7 @@ pub mod value_iteration;
 
 pub use bayes_opt::{BayesOptConfig, BayesOptUcb, Pose, Trace};
 pub use control_env::{Action, ActionSpace, ControlEnv, ControlStep};
+pub use episodes::{ControlEpisode, record_episodes};
 pub use explorer::GpMpcExplorer;
 pub use optimal::optimal_demonstration;
 pub use ppo::{LearnLog, Ppo, PpoConfig};

@@ -20,6 +20,10 @@
 //! observation, not the next start state. That is the state reward PTR learns (a frame is
 //! better or worse than another). The model is called once per rollout on all
 //! `n_steps × n_envs` next observations, so a neural model runs as one batch.
+//! [`Ppo::learn_with`] takes any [`RolloutReward`] instead, which sees each rollout's whole
+//! transitions `(s, a, s', done)` once, before the update: a normalised state reward
+//! ([`NormalizedReward`]) or an adversarial imitation learner that trains its discriminator
+//! between rollouts.
 //!
 //! **Reproducibility.** The initial weights come from [`ptrank_nn::params::seeded`] with the
 //! seed; env resets, action noise and minibatch order from ChaCha streams keyed by
@@ -52,6 +56,7 @@ pub mod distribution;
 pub mod gae;
 pub mod net;
 pub mod normalize;
+pub mod reward;
 mod rollout;
 pub mod update;
 
@@ -62,7 +67,6 @@ use std::time::Instant;
 use burn::module::Module;
 use burn::optim::{AdamConfig, ModuleOptimizer};
 use burn::tensor::{Device, Tensor};
-use ndarray::ArrayView2;
 use ptrank_core::{Control, Error, Observer, Progress, Result, RewardModel};
 use ptrank_nn::data::stream;
 use ptrank_nn::params::{self, NamedArray};
@@ -73,6 +77,7 @@ pub use config::PpoConfig;
 pub use gae::{Advantages, gae};
 pub use net::ActorCritic;
 pub use normalize::{Normalizer, RunningMeanStd};
+pub use reward::{NormalizedReward, RolloutReward, StateReward, Transitions};
 
 use crate::control_env::{Action, ActionSpace, ControlEnv};
 use distribution::{sample_categorical, sample_gaussian};
@@ -312,6 +317,20 @@ impl Ppo {
         reward: Option<&dyn RewardModel>,
         observer: &mut dyn Observer,
     ) -> Result<LearnLog> {
+        match reward {
+            Some(model) => self.learn_with(envs, Some(&mut StateReward(model)), observer),
+            None => self.learn_with(envs, None, observer),
+        }
+    }
+
+    /// [`Ppo::learn`] on any [`RolloutReward`] (`None`: the env's reward). The episode logs'
+    /// `learned_return` sums the rewards it gave.
+    pub fn learn_with(
+        &mut self,
+        envs: Vec<Box<dyn ControlEnv>>,
+        mut reward: Option<&mut dyn RolloutReward>,
+        observer: &mut dyn Observer,
+    ) -> Result<LearnLog> {
         self.check_envs(&envs)?;
         let (d, n_envs, n_steps) = (self.obs_dim, self.config.n_envs, self.config.n_steps);
         let call = self.learn_calls;
@@ -348,8 +367,8 @@ impl Ppo {
                 n_steps,
             };
             let rollout = collector.collect(&mut slots, &mut self.normalizer, &mut action_rng)?;
-            let learned = match reward {
-                Some(model) => Some(learned_rewards(model, &rollout.next_obs, d)?),
+            let learned = match reward.as_deref_mut() {
+                Some(r) => Some(self.rollout_rewards(r, &rollout)?),
                 None => None,
             };
 
@@ -438,6 +457,77 @@ impl Ppo {
         }
         observer.finish(&format!("{} env steps, {} episodes", log.timesteps, log.episodes.len()));
         Ok(log)
+    }
+
+    /// The rollout's transitions handed to `reward`, its rewards checked.
+    fn rollout_rewards(&self, reward: &mut dyn RolloutReward, rollout: &Rollout) -> Result<Vec<f64>> {
+        let actions = match &self.action_space {
+            ActionSpace::Discrete(_) => rollout.actions.clone(),
+            ActionSpace::Box { low, high } => rollout
+                .actions
+                .chunks_exact(low.len())
+                .flat_map(|row| {
+                    row.iter().zip(low.iter().zip(high)).map(|(a, (l, h))| (f64::from(*a).clamp(*l, *h)) as f32)
+                })
+                .collect(),
+        };
+        let transitions = Transitions {
+            obs_dim: self.obs_dim,
+            action_dim: self.action_space.policy_outputs(),
+            obs: &rollout.raw_obs,
+            actions: &actions,
+            next_obs: &rollout.next_obs,
+            dones: &rollout.dones,
+            terminated: &rollout.terminated,
+            env_rewards: &rollout.env_rewards,
+        };
+        let r = reward.rewards(self, &transitions)?;
+        if r.len() != transitions.len() {
+            return Err(Error::InvalidData(format!(
+                "the learned reward gave {} rewards for {} transitions",
+                r.len(),
+                transitions.len()
+            )));
+        }
+        if let Some(bad) = r.iter().find(|v| !v.is_finite()) {
+            return Err(Error::InvalidData(format!("the learned reward gave the reward {bad}")));
+        }
+        Ok(r)
+    }
+
+    /// `ln π(a | s)` under the current policy for rows of raw observations and actions in the
+    /// form [`Transitions::actions`] has (box values, or one-hot choices). AIRL's discriminator
+    /// needs it for both the agent's and the expert's transitions.
+    pub fn log_prob(&self, obs: &[f32], actions: &[f32]) -> Result<Vec<f64>> {
+        let (d, k) = (self.obs_dim, self.action_space.policy_outputs());
+        let rows = obs.len() / d;
+        if obs.len() != rows * d || actions.len() != rows * k {
+            return Err(Error::InvalidData(format!(
+                "log_prob needs rows of {d} observation and {k} action values, got {} and {}",
+                obs.len(),
+                actions.len()
+            )));
+        }
+        let mut x = Vec::with_capacity(obs.len());
+        for row in obs.chunks_exact(d) {
+            self.normalizer.normalize_obs_into(row, &mut x);
+        }
+        let out = infer(&self.policy, x, d, &self.infer_device)?;
+        let width = k + 1;
+        let log_std: Vec<f64> = log_std(&self.policy)?.into_iter().map(f64::from).collect();
+        let mut result = Vec::with_capacity(rows);
+        for (r, a) in actions.chunks_exact(k).enumerate() {
+            let head = &out[r * width..r * width + k];
+            result.push(match &self.action_space {
+                ActionSpace::Discrete(_) => {
+                    let max = head.iter().fold(f64::NEG_INFINITY, |m, &l| m.max(f64::from(l)));
+                    let log_z = max + head.iter().map(|&l| (f64::from(l) - max).exp()).sum::<f64>().ln();
+                    head.iter().zip(a).map(|(&l, &w)| f64::from(w) * (f64::from(l) - log_z)).sum()
+                }
+                ActionSpace::Box { .. } => distribution::gaussian_log_density(head, &log_std, a),
+            });
+        }
+        Ok(result)
     }
 
     /// `n_epochs` passes of shuffled minibatches over the rollout.
@@ -576,20 +666,4 @@ fn push_recent(buffer: &mut VecDeque<f64>, value: f64) {
         buffer.pop_front();
     }
     buffer.push_back(value);
-}
-
-fn learned_rewards(model: &dyn RewardModel, next_obs: &[f32], dim: usize) -> Result<Vec<f64>> {
-    let rows = next_obs.len() / dim;
-    let view = ArrayView2::from_shape((rows, dim), next_obs).map_err(|e| Error::InvalidData(e.to_string()))?;
-    let r = model.reward_batch(view)?;
-    if r.len() != rows {
-        return Err(Error::InvalidData(format!(
-            "the reward model returned {} rewards for {rows} observations",
-            r.len()
-        )));
-    }
-    if let Some(bad) = r.iter().find(|v| !v.is_finite()) {
-        return Err(Error::InvalidData(format!("the reward model returned the reward {bad}")));
-    }
-    Ok(r.to_vec())
 }

@@ -16,7 +16,7 @@ use ptrank_policy::ppo::distribution::{
     categorical_entropy, categorical_log_prob, gaussian_entropy, gaussian_log_prob, sample_categorical, sample_gaussian,
 };
 use ptrank_policy::ppo::update::clip_global_grad_norm;
-use ptrank_policy::ppo::{Ppo, PpoConfig, gae};
+use ptrank_policy::ppo::{NormalizedReward, Ppo, PpoConfig, RolloutReward, Transitions, gae};
 use rand::RngExt;
 
 fn close(a: f64, b: f64, tol: f64) -> bool {
@@ -345,4 +345,101 @@ fn learns_acrobot() {
 fn learns_pendulum() {
     let (before, after) = train_and_evaluate("pendulum", control_env::pendulum, 300_000);
     assert!(after > -800.0 && after > before + 400.0, "{before} → {after}");
+}
+
+/// Checks what a rollout reward is handed, and pays the state reward `s'[0]` (cos θ).
+#[derive(Default)]
+struct Inspect {
+    calls: usize,
+    true_sum: f64,
+}
+
+impl RolloutReward for Inspect {
+    fn rewards(&mut self, agent: &Ppo, t: &Transitions<'_>) -> ptrank_core::Result<Vec<f64>> {
+        self.calls += 1;
+        let (d, k, n) = (t.obs_dim, t.action_dim, t.len());
+        assert_eq!((d, k), (3, 1));
+        assert_eq!((t.obs.len(), t.actions.len(), t.next_obs.len(), t.terminated.len()), (n * d, n * k, n * d, n));
+        // One env: the next observation is the following step's observation unless the episode ended.
+        for i in 0..n - 1 {
+            if !t.dones[i] {
+                assert_eq!(&t.next_obs[i * d..(i + 1) * d], &t.obs[(i + 1) * d..(i + 2) * d]);
+            }
+        }
+        // Actions as sent: clipped to the pendulum's torque range.
+        assert!(t.actions.iter().all(|a| (-2.0..=2.0).contains(a)));
+        // Time limits are not terminal states.
+        assert!(t.terminated.iter().all(|x| !x) && t.dones.iter().filter(|x| **x).count() == n / 200);
+        self.true_sum += t.env_rewards.iter().sum::<f64>();
+        // The agent is the collecting policy: its log-probabilities are finite densities.
+        let lp = agent.log_prob(t.obs, t.actions).unwrap();
+        assert!(lp.len() == n && lp.iter().all(|v| v.is_finite() && *v < 1.0));
+        Ok((0..n).map(|i| f64::from(t.next_obs[i * d])).collect())
+    }
+}
+
+#[test]
+fn a_rollout_reward_sees_each_rollouts_transitions() {
+    let config = PpoConfig { n_envs: 1, n_steps: 400, n_epochs: 1, total_timesteps: 800, ..PpoConfig::default() };
+    let mut agent = new_pendulum_agent(config.clone(), 5);
+    let mut inspect = Inspect::default();
+    let log = agent.learn_with(pendulums(1), Some(&mut inspect), &mut Silent).unwrap();
+    assert_eq!(inspect.calls, 2);
+    assert_eq!(log.episodes.len(), 4);
+    let logged: f64 = log.episodes.iter().map(|e| e.true_return).sum();
+    assert!(close(logged, inspect.true_sum, 1e-9), "{logged} vs {}", inspect.true_sum);
+    // The learned return is the sum of cos θ over the episode: at most its length.
+    assert!(log.episodes.iter().all(|e| e.learned_return.unwrap().abs() <= 200.0));
+}
+
+#[test]
+fn normalized_reward_standardises_by_running_statistics() {
+    let config = PpoConfig { n_envs: 1, n_steps: 256, n_epochs: 1, total_timesteps: 512, ..PpoConfig::default() };
+    let mut agent = new_pendulum_agent(config, 6);
+    let model = Alive;
+    let mut norm = NormalizedReward::new(&model);
+    let log = agent.learn_with(pendulums(1), Some(&mut norm), &mut Silent).unwrap();
+    // A constant reward of 1: the running mean is 1 and the variance 0, so every normalised
+    // reward is 0 (up to the 1e-4 initial count).
+    let stats = norm.stats();
+    assert!(close(stats.mean[0], 1.0, 1e-6) && stats.var[0] < 1e-6, "{stats:?}");
+    assert!((stats.count - 512.0).abs() < 1e-3);
+    assert!(log.episodes.iter().all(|e| e.learned_return.unwrap().abs() < 0.05), "{:?}", log.episodes);
+}
+
+#[test]
+fn log_prob_is_the_policy_density() {
+    // Untrained Gaussian policy: log σ = 0, so at the mean ln π = −½ ln 2π.
+    let agent = new_pendulum_agent(small_config(), 7);
+    let obs = [0.3f32, -0.9, 1.5];
+    let Action::Continuous(mean) = agent.act(&obs, true, &mut rng_from_seed(0)).unwrap() else { panic!() };
+    let at_mean = agent.log_prob(&obs, &[mean[0] as f32]).unwrap()[0];
+    assert!(close(at_mean, -0.918_938_533_204_672_8, 1e-6), "{at_mean}");
+    let off = agent.log_prob(&obs, &[mean[0] as f32 + 1.0]).unwrap()[0];
+    assert!(close(off, at_mean - 0.5, 1e-5), "{off}");
+    // Categorical policy: the probabilities of the three actions sum to 1.
+    let env = control_env::acrobot();
+    let acro = Ppo::new(small_config(), 6, env.action_space(), 1).unwrap();
+    let s = [1.0f32, 0.0, 1.0, 0.0, 0.1, -0.2];
+    let obs: Vec<f32> = s.iter().chain(&s).chain(&s).copied().collect();
+    let one_hot = [1.0f32, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0];
+    let p: f64 = acro.log_prob(&obs, &one_hot).unwrap().iter().map(|v| v.exp()).sum();
+    assert!(close(p, 1.0, 1e-6), "{p}");
+    assert!(acro.log_prob(&obs, &one_hot[..6]).is_err());
+}
+
+#[test]
+fn recorded_episodes_are_whole_episodes() {
+    let agent = new_pendulum_agent(small_config(), 8);
+    let mut env = control_env::pendulum();
+    let eps = ptrank_policy::record_episodes(&agent, env.as_mut(), 2, false, 3).unwrap();
+    assert_eq!(eps.len(), 2);
+    for e in &eps {
+        e.validate().unwrap();
+        assert_eq!(e.len(), 200);
+        assert!(!e.terminated);
+        assert!(e.rewards.iter().all(|r| *r <= 0.0));
+    }
+    assert_eq!(eps, ptrank_policy::record_episodes(&agent, env.as_mut(), 2, false, 3).unwrap());
+    assert_ne!(eps, ptrank_policy::record_episodes(&agent, env.as_mut(), 2, false, 4).unwrap());
 }

@@ -2,12 +2,15 @@
 //!
 //! ptrank layout: `obs` `[T_total, ...obs_shape]` and `lengths` `[n_demos]` (integers summing to
 //! `T_total`); optional `poses` `[T_total, k]`, `rewards` `[T_total]`, `actions`
-//! `[T_total, ...]`.
+//! `[T_total, ...]`. `rewards` and `actions` may instead hold one row per transition,
+//! `T_total − n_demos` rows (each demonstration's `T − 1` steps, in order): the form a control
+//! task's episodes take, `T` observations and `T − 1` actions.
 //!
 //! imitation's legacy layout (`imitation.data.types.save` before its HuggingFace format): `obs`
 //! holds `len(acts_k) + 1` rows per trajectory, `acts` and `rews` one per transition, `indices`
-//! the split points of `acts` (`n_demos − 1` of them). Pickled object arrays (`infos`,
-//! `terminal`) are never read.
+//! the split points of `acts` (`n_demos − 1` of them). Pickled object arrays (`infos`) are never
+//! read; integer `acts` (a discrete action space) are read as one column of indices.
+//! [`write_imitation_npz`] writes this layout for imitation's `serialize.load`.
 
 use std::fs::File;
 use std::path::Path;
@@ -29,8 +32,9 @@ fn names(npz: &mut Npz, path: &Path) -> Result<Vec<String>> {
     npz.names().map_err(|e| Error::format(path, format!("corrupt .npz archive ({e})")))
 }
 
-/// Reads a float array in any of float32, float64 or uint8 (scaled to `[0, 1]`).
-fn read_float(npz: &mut Npz, path: &Path, key: &str) -> Result<ArrayD<f32>> {
+/// Reads a float array in any of float32, float64 or uint8 (scaled to `[0, 1]`), or int64/int32
+/// (discrete actions, as values) when `ints` is set.
+fn read_float_or_ints(npz: &mut Npz, path: &Path, key: &str, ints: bool) -> Result<ArrayD<f32>> {
     let first = match npz.by_name::<_, IxDyn>(key) {
         Ok(a) => return Ok(a),
         Err(e) => e,
@@ -41,7 +45,20 @@ fn read_float(npz: &mut Npz, path: &Path, key: &str) -> Result<ArrayD<f32>> {
     if let Ok(a) = npz.by_name::<ndarray::OwnedRepr<u8>, IxDyn>(key) {
         return Ok(a.mapv(|v| f32::from(v) / 255.0));
     }
+    if ints {
+        if let Ok(a) = npz.by_name::<ndarray::OwnedRepr<i64>, IxDyn>(key) {
+            return Ok(a.mapv(|v| v as f32));
+        }
+        if let Ok(a) = npz.by_name::<ndarray::OwnedRepr<i32>, IxDyn>(key) {
+            return Ok(a.mapv(|v| v as f32));
+        }
+        return Err(npy_error(path, key, first, "float32, float64, uint8, int64 or int32"));
+    }
     Err(npy_error(path, key, first, "float32, float64 or uint8"))
+}
+
+fn read_float(npz: &mut Npz, path: &Path, key: &str) -> Result<ArrayD<f32>> {
+    read_float_or_ints(npz, path, key, false)
 }
 
 fn read_ints(npz: &mut Npz, path: &Path, key: &str) -> Result<Vec<i64>> {
@@ -138,36 +155,46 @@ fn read_ptrank(npz: &mut Npz, path: &Path, has: &dyn Fn(&str) -> bool) -> Result
     let (obs, shape) = flatten_rows(read_float(npz, path, "obs")?, path, "obs")?;
     let lengths = split_lengths(&read_ints(npz, path, "lengths")?, obs.nrows(), path)?;
     let total = obs.nrows();
-    let per_frame = |npz: &mut Npz, key: &str| -> Result<Option<Array2<f32>>> {
+    let steps = total - lengths.len();
+    // (array, one row per transition rather than per frame)
+    let per_row = |npz: &mut Npz, key: &str, transitions: bool| -> Result<Option<(Array2<f32>, bool)>> {
         if !has(key) {
             return Ok(None);
         }
         let (a, _) = flatten_rows(read_float(npz, path, key)?, path, key)?;
-        if a.nrows() != total {
-            return Err(Error::format(path, format!("`{key}` has {} rows but `obs` has {total}", a.nrows())));
+        if a.nrows() == total {
+            return Ok(Some((a, false)));
         }
-        Ok(Some(a))
+        if transitions && a.nrows() == steps {
+            return Ok(Some((a, true)));
+        }
+        let also = if transitions { format!(" (or {steps}, one per transition)") } else { String::new() };
+        Err(Error::format(path, format!("`{key}` has {} rows but `obs` has {total}{also}", a.nrows())))
     };
-    let poses = per_frame(npz, "poses")?;
-    let rewards = per_frame(npz, "rewards")?;
-    let actions = per_frame(npz, "actions")?;
+    let poses = per_row(npz, "poses", false)?;
+    let rewards = per_row(npz, "rewards", true)?;
+    let actions = per_row(npz, "actions", true)?;
     let mut trajs = Vec::with_capacity(lengths.len());
-    let mut start = 0;
+    let (mut start, mut step) = (0, 0);
     for (i, &len) in lengths.iter().enumerate() {
         let rows = ndarray::s![start..start + len, ..];
+        let part = |a: &Array2<f32>, per_step: bool| {
+            if per_step { a.slice(ndarray::s![step..step + len - 1, ..]).to_owned() } else { a.slice(rows).to_owned() }
+        };
         let label = |e: Error| Error::format(path, format!("demonstration {i}: {e}"));
         let mut t = Trajectory::new(obs.slice(rows).to_owned(), shape.clone()).map_err(label)?;
-        if let Some(p) = &poses {
+        if let Some((p, _)) = &poses {
             t = t.with_poses(p.slice(rows).mapv(f64::from)).map_err(label)?;
         }
-        if let Some(r) = &rewards {
-            t = t.with_rewards(r.slice(rows).column(0).mapv(f64::from)).map_err(label)?;
+        if let Some((r, per_step)) = &rewards {
+            t = t.with_rewards(part(r, *per_step).column(0).mapv(f64::from)).map_err(label)?;
         }
-        if let Some(a) = &actions {
-            t = t.with_actions(a.slice(rows).to_owned()).map_err(label)?;
+        if let Some((a, per_step)) = &actions {
+            t = t.with_actions(part(a, *per_step)).map_err(label)?;
         }
         trajs.push(t);
         start += len;
+        step += len - 1;
     }
     Demonstrations::new(trajs).map_err(|e| e.in_file(path))
 }
@@ -193,7 +220,11 @@ fn read_imitation(npz: &mut Npz, path: &Path, has: &dyn Fn(&str) -> bool) -> Res
         bounds.push(ix as usize);
     }
     bounds.push(transitions);
-    let acts = if has("acts") { Some(flatten_rows(read_float(npz, path, "acts")?, path, "acts")?.0) } else { None };
+    let acts = if has("acts") {
+        Some(flatten_rows(read_float_or_ints(npz, path, "acts", true)?, path, "acts")?.0)
+    } else {
+        None
+    };
     let rews = if has("rews") { Some(flatten_rows(read_float(npz, path, "rews")?, path, "rews")?.0) } else { None };
     for (key, a) in [("acts", &acts), ("rews", &rews)] {
         if let Some(a) = a
@@ -223,7 +254,8 @@ fn read_imitation(npz: &mut Npz, path: &Path, has: &dyn Fn(&str) -> bool) -> Res
 }
 
 /// Writes `demos` in ptrank's `.npz` layout (compressed), atomically. Optional arrays are written
-/// when every demonstration has them with one row per frame.
+/// when every demonstration has them with one row per frame (or, for rewards and actions, every
+/// demonstration with one row per transition).
 pub fn write_npz(path: &Path, demos: &Demonstrations) -> Result<()> {
     let trajs = demos.trajectories();
     let mut obs_shape = vec![demos.total_frames()];
@@ -233,7 +265,10 @@ pub fn write_npz(path: &Path, demos: &Demonstrations) -> Result<()> {
         .into_shape_with_order(IxDyn(&obs_shape))
         .map_err(|e| Error::InvalidData(format!("internal shape error: {e}")))?;
     let lengths: Array1<i64> = trajs.iter().map(|t| t.len() as i64).collect();
-    let all_frames = |f: &dyn Fn(&Trajectory) -> Option<usize>| trajs.iter().all(|t| f(t) == Some(t.len()));
+    let all_frames = |f: &dyn Fn(&Trajectory) -> Option<usize>| {
+        trajs.iter().all(|t| f(t) == Some(t.len())) || trajs.iter().all(|t| f(t) == Some(t.len() - 1))
+    };
+    let all_poses = trajs.iter().all(|t| t.poses().map(|p| p.nrows()) == Some(t.len()));
     let write_err = |e: ndarray_npy::WriteNpzError| Error::format(path, format!("cannot write .npz: {e}"));
     write_file_atomically(path, |w| {
         let mut buf = std::io::Cursor::new(Vec::new());
@@ -241,7 +276,7 @@ pub fn write_npz(path: &Path, demos: &Demonstrations) -> Result<()> {
             let mut npz = NpzWriter::new_compressed(&mut buf);
             npz.add_array("obs", &obs).map_err(write_err)?;
             npz.add_array("lengths", &lengths).map_err(write_err)?;
-            if all_frames(&|t| t.poses().map(|p| p.nrows())) {
+            if all_poses {
                 let views: Vec<_> = trajs.iter().filter_map(|t| t.poses()).collect();
                 let poses = ndarray::concatenate(Axis(0), &views).map_err(|e| Error::InvalidData(e.to_string()))?;
                 npz.add_array("poses", &poses).map_err(write_err)?;
@@ -256,6 +291,79 @@ pub fn write_npz(path: &Path, demos: &Demonstrations) -> Result<()> {
                 let actions = ndarray::concatenate(Axis(0), &views).map_err(|e| Error::InvalidData(e.to_string()))?;
                 npz.add_array("actions", &actions).map_err(write_err)?;
             }
+            npz.finish().map_err(write_err)?;
+        }
+        w.write_all(buf.get_ref()).map_err(|e| Error::io(path, e))
+    })
+}
+
+/// Writes `demos` in imitation's legacy `.npz` layout (uncompressed, atomically), which
+/// `imitation.data.serialize.load` reads as `TrajectoryWithRew`s: `obs` (every frame, `T + 1`
+/// per trajectory of `T` transitions), `acts` and `rews` (float32, one row per transition),
+/// `indices` (int64 split points of `acts`), `terminal` (bool, one per trajectory) and `infos`
+/// (one int8 zero per transition: imitation's loader splits `infos`, which it would otherwise
+/// take as pickled dicts; ptrank has none to write). With `discrete`, `acts` holds int64 indices
+/// (the argmax of each one-hot action row), as imitation stores a `Discrete` space's actions.
+///
+/// Every demonstration needs actions and rewards with one row per transition, and `terminal`
+/// one flag per demonstration.
+pub fn write_imitation_npz(path: &Path, demos: &Demonstrations, terminal: &[bool], discrete: bool) -> Result<()> {
+    let trajs = demos.trajectories();
+    if terminal.len() != trajs.len() {
+        return Err(Error::InvalidData(format!(
+            "{} terminal flags for {} demonstrations",
+            terminal.len(),
+            trajs.len()
+        )));
+    }
+    let mut acts = Vec::new();
+    let mut rews = Vec::new();
+    for (i, t) in trajs.iter().enumerate() {
+        let steps = t.len() - 1;
+        let (Some(a), Some(r)) = (t.actions(), t.rewards()) else {
+            return Err(Error::InvalidData(format!("demonstration {i} has no actions or no rewards")));
+        };
+        if a.nrows() != steps || r.len() != steps {
+            return Err(Error::InvalidData(format!(
+                "demonstration {i} needs one action and reward per transition ({steps}), not {} and {}",
+                a.nrows(),
+                r.len()
+            )));
+        }
+        acts.push(a);
+        rews.extend(r.iter().map(|&v| v as f32));
+    }
+    let obs = demos.stacked_obs();
+    let acts = ndarray::concatenate(Axis(0), &acts).map_err(|e| Error::InvalidData(e.to_string()))?;
+    let steps = acts.nrows();
+    let mut indices = Vec::with_capacity(trajs.len().saturating_sub(1));
+    let mut at = 0i64;
+    for t in &trajs[..trajs.len() - 1] {
+        at += (t.len() - 1) as i64;
+        indices.push(at);
+    }
+    let write_err = |e: ndarray_npy::WriteNpzError| Error::format(path, format!("cannot write .npz: {e}"));
+    write_file_atomically(path, |w| {
+        let mut buf = std::io::Cursor::new(Vec::new());
+        {
+            let mut npz = NpzWriter::new(&mut buf);
+            npz.add_array("obs", &obs).map_err(write_err)?;
+            if discrete {
+                let idx: Array1<i64> = acts
+                    .rows()
+                    .into_iter()
+                    .map(|row| {
+                        row.iter().enumerate().fold(0usize, |best, (j, &v)| if v > row[best] { j } else { best }) as i64
+                    })
+                    .collect();
+                npz.add_array("acts", &idx).map_err(write_err)?;
+            } else {
+                npz.add_array("acts", &acts).map_err(write_err)?;
+            }
+            npz.add_array("rews", &Array1::from(rews.clone())).map_err(write_err)?;
+            npz.add_array("indices", &Array1::from(indices.clone())).map_err(write_err)?;
+            npz.add_array("terminal", &Array1::from(terminal.to_vec())).map_err(write_err)?;
+            npz.add_array("infos", &Array1::<i8>::zeros(steps)).map_err(write_err)?;
             npz.finish().map_err(write_err)?;
         }
         w.write_all(buf.get_ref()).map_err(|e| Error::io(path, e))

@@ -38,6 +38,18 @@ pub fn categorical_entropy(logits: Tensor<2>) -> Tensor<1> {
     (log_p.clone().exp() * log_p).sum_dim(1).squeeze_dim::<1>(1).neg()
 }
 
+/// `ln N(a; μ, diag σ²)` of one action in f64.
+pub fn gaussian_log_density(mean: &[f32], log_std: &[f64], action: &[f32]) -> f64 {
+    mean.iter()
+        .zip(log_std)
+        .zip(action)
+        .map(|((&m, &s), &a)| {
+            let z = (f64::from(a) - f64::from(m)) / s.exp();
+            -0.5 * z * z - s - HALF_LN_2PI
+        })
+        .sum()
+}
+
 /// A draw from a diagonal Gaussian, `a = μ + σ ε` with `ε ~ N(0, I)` from `rng`, and its
 /// log-density. Deterministic: `a = μ`.
 pub fn sample_gaussian(mean: &[f32], log_std: &[f32], deterministic: bool, rng: &mut dyn Rng) -> (Vec<f64>, f64) {

@@ -29,6 +29,8 @@ pub(super) struct EnvSlot {
 pub(super) struct Rollout {
     /// Normalised observations the actions were chosen on, `[n, obs_dim]`.
     pub obs: Vec<f32>,
+    /// The same observations, raw, `[n, obs_dim]`.
+    pub raw_obs: Vec<f32>,
     /// Sampled (unclipped) actions or one-hot choices, `[n, outputs]`.
     pub actions: Vec<f32>,
     pub log_probs: Vec<f64>,
@@ -38,6 +40,8 @@ pub(super) struct Rollout {
     /// Raw observations after each step (the final one when the episode ended), `[n, obs_dim]`.
     pub next_obs: Vec<f32>,
     pub dones: Vec<bool>,
+    /// The episode ended in a terminal state (not by the time limit).
+    pub terminated: Vec<bool>,
     /// `V(s_final)` where a step truncated its episode, else 0.
     pub truncated_values: Vec<f64>,
     /// `V(s_T)` of the observation after the last step, per env.
@@ -114,12 +118,14 @@ impl Collector<'_> {
         let n = n_envs * n_steps;
         let mut r = Rollout {
             obs: vec![0.0; n * d],
+            raw_obs: vec![0.0; n * d],
             actions: vec![0.0; n * outputs],
             log_probs: vec![0.0; n],
             values: vec![0.0; n],
             env_rewards: vec![0.0; n],
             next_obs: vec![0.0; n * d],
             dones: vec![false; n],
+            terminated: vec![false; n],
             truncated_values: vec![0.0; n],
             last_values: vec![0.0; n_envs],
         };
@@ -154,6 +160,7 @@ impl Collector<'_> {
                     return Err(Error::InvalidData(format!("env {i} returned the reward {}", step.reward)));
                 }
                 r.obs[k * d..(k + 1) * d].copy_from_slice(&slot.obs);
+                r.raw_obs[k * d..(k + 1) * d].copy_from_slice(&slot.raw_obs);
                 let a = &mut r.actions[k * outputs..(k + 1) * outputs];
                 match self.space {
                     ActionSpace::Discrete(_) => a[choice] = 1.0,
@@ -165,6 +172,7 @@ impl Collector<'_> {
                 r.next_obs[k * d..(k + 1) * d].copy_from_slice(&step.obs);
                 let done = step.terminated || step.truncated;
                 r.dones[k] = done;
+                r.terminated[k] = step.terminated;
                 if done {
                     if step.truncated && !step.terminated {
                         truncated.push((i, step.obs));
