@@ -35,6 +35,8 @@ pub enum BenchCommand {
     MlPtr(crate::bench_neural::MlPtrBenchArgs),
     /// Images per second of the ultrasound phantom's renderer.
     Phantom(crate::bench_neural::PhantomBenchArgs),
+    /// Env steps per second of the control tasks and PPO training steps per second.
+    Control(crate::control::ControlBenchArgs),
 }
 
 /// Arguments of `bench gp-ptr`.
@@ -474,5 +476,6 @@ pub fn run(cmd: &BenchCommand) -> Result<()> {
         BenchCommand::MlPtrVae(a) => crate::bench_neural::run_ml_ptr_vae(a),
         BenchCommand::MlPtr(a) => crate::bench_neural::run_ml_ptr(a),
         BenchCommand::Phantom(a) => crate::bench_neural::run_phantom(a),
+        BenchCommand::Control(a) => crate::control::run_bench_control(a),
     }
 }

@@ -81,7 +81,7 @@ fn one_epoch(batch: usize, optimizer: OptimizerKind, weight_decay: f64) -> Train
     TrainConfig { epochs: 1, batch, learning_rate: 1e-4, optimizer, weight_decay, epsilon: 1e-8 }
 }
 
-fn print_line(mode: &str, fields: serde_json::Value) {
+pub(crate) fn print_line(mode: &str, fields: serde_json::Value) {
     let mut obj = serde_json::json!({ "peer": "ptrank", "mode": mode });
     if let (Some(o), Some(f)) = (obj.as_object_mut(), fields.as_object()) {
         o.extend(f.clone());

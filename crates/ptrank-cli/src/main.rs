@@ -2,6 +2,7 @@
 
 mod bench;
 mod bench_neural;
+mod control;
 mod demo;
 mod fit;
 mod neural_fit;

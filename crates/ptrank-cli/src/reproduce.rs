@@ -23,6 +23,8 @@ pub enum ReproduceCommand {
     Merge(MergeArgs),
     /// Figs. 10–13: reward agreement with ratings and BO scanning trials on the simulated phantom.
     Ultrasound(crate::ultrasound::UltrasoundArgs),
+    /// Table 3: a PPO expert's demonstrations → ML-PTR / GAIL / AIRL → PPO on the learned reward.
+    Control(crate::control::ControlArgs),
 }
 
 /// Demonstrators on the command line.
@@ -131,6 +133,7 @@ pub fn run(cmd: &ReproduceCommand) -> Result<()> {
         ReproduceCommand::GridworldSweep(a) => run_sweep(a),
         ReproduceCommand::Merge(a) => run_merge(a),
         ReproduceCommand::Ultrasound(a) => crate::ultrasound::run_reproduce(a),
+        ReproduceCommand::Control(a) => crate::control::run_reproduce_control(a),
     }
 }
 

@@ -9,6 +9,7 @@ use ndarray::Array2;
 use ptrank_core::RewardModel;
 use ptrank_core::io::write_dir_atomically;
 use ptrank_envs::ultrasound::UltrasoundPhantom;
+use ptrank_experiments::control::ControlTask;
 use ptrank_experiments::ultrasound::study::{UltrasoundStudy, run_study, scan_trial};
 use ptrank_experiments::ultrasound::{SimulateConfig, report, simulate, write_demo_folder, write_png};
 use ptrank_learn::SavedModel;
@@ -19,7 +20,8 @@ use crate::fit::read_toml;
 /// Simulators.
 #[derive(Debug, Subcommand)]
 pub enum SimulateCommand {
-    /// Exploratory demonstrations: PNG frame folders, poses, ground truth and a ptrank `.npz`.
+    /// Demonstrations: on the ultrasound phantom, exploratory scans (PNG frame folders, poses,
+    /// ground truth and a ptrank `.npz`); on a control task, a PPO expert's episodes (one `.npz`).
     Demos(SimulateDemosArgs),
 }
 
@@ -28,6 +30,16 @@ pub enum SimulateCommand {
 pub enum SimEnv {
     /// The ultrasound phantom scanned by the exploratory demonstrator.
     Ultrasound,
+    /// Pendulum-v1, demonstrated by a PPO expert.
+    Pendulum,
+    /// Acrobot-v1, demonstrated by a PPO expert.
+    Acrobot,
+    /// Hopper (MuJoCo; needs `--features mujoco`), demonstrated by a PPO expert.
+    Hopper,
+    /// HalfCheetah (MuJoCo; needs `--features mujoco`), demonstrated by a PPO expert.
+    Halfcheetah,
+    /// Ant (MuJoCo; needs `--features mujoco`), demonstrated by a PPO expert.
+    Ant,
 }
 
 /// Arguments of `simulate demos`.
@@ -36,19 +48,36 @@ pub struct SimulateDemosArgs {
     /// The environment.
     #[arg(long, value_enum, default_value = "ultrasound")]
     pub env: SimEnv,
-    /// Demonstrations (the paper: 10).
+    /// Demonstrations (the paper: 10 ultrasound scans; 100 episodes of a control task).
     #[arg(long)]
     pub count: Option<usize>,
-    /// Frames per demonstration (the paper: ≈ 500).
+    /// Frames per demonstration (ultrasound; the paper: ≈ 500).
     #[arg(long)]
     pub frames: Option<usize>,
-    /// Seed of the phantoms and the demonstrator.
+    /// Seed of the phantoms and the demonstrator, or of the expert and its episodes.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// A TOML file with `count`, `[phantom]` and `[demonstrator]` settings.
+    /// A TOML file with `count`, `[phantom]` and `[demonstrator]` settings (ultrasound).
     #[arg(long)]
     pub config: Option<PathBuf>,
-    /// Output folder (written atomically).
+    /// Control tasks: the `.npz` layout, ptrank's or imitation's legacy one.
+    #[arg(long, value_enum, default_value = "ptrank")]
+    pub format: crate::control::DemoFormat,
+    /// Control tasks: env steps to train the PPO expert (default: 1 000 000 for Pendulum,
+    /// 200 000 for Acrobot).
+    #[arg(long)]
+    pub expert_steps: Option<u64>,
+    /// Control tasks: a saved expert (a folder from `--save-expert`) instead of training one.
+    #[arg(long)]
+    pub expert: Option<PathBuf>,
+    /// Control tasks: save the trained expert to this folder.
+    #[arg(long)]
+    pub save_expert: Option<PathBuf>,
+    /// Control tasks: record the expert's deterministic actions (default: sampled, as
+    /// imitation's `rollout` does).
+    #[arg(long)]
+    pub deterministic: bool,
+    /// Output: a folder for ultrasound, a `.npz` file for a control task (written atomically).
     #[arg(long)]
     pub out: PathBuf,
 }
@@ -96,6 +125,40 @@ pub struct UltrasoundArgs {
 /// Runs `simulate …`.
 pub fn run_simulate(cmd: &SimulateCommand) -> Result<()> {
     let SimulateCommand::Demos(a) = cmd;
+    let task = match a.env {
+        SimEnv::Ultrasound => None,
+        SimEnv::Pendulum => Some(ControlTask::Pendulum),
+        SimEnv::Acrobot => Some(ControlTask::Acrobot),
+        SimEnv::Hopper => Some(ControlTask::Hopper),
+        SimEnv::Halfcheetah => Some(ControlTask::HalfCheetah),
+        SimEnv::Ant => Some(ControlTask::Ant),
+    };
+    if let Some(task) = task {
+        if a.frames.is_some() || a.config.is_some() {
+            bail!("--frames and --config are for --env ultrasound; a control task's episodes end with the task");
+        }
+        return crate::control::simulate_control_demos(&crate::control::ControlDemos {
+            task,
+            count: a.count.unwrap_or(100),
+            seed: a.seed,
+            expert_steps: a.expert_steps,
+            expert: a.expert.as_deref(),
+            save_expert: a.save_expert.as_deref(),
+            deterministic: a.deterministic,
+            format: a.format,
+            out: &a.out,
+        });
+    }
+    if a.expert_steps.is_some() || a.expert.is_some() || a.save_expert.is_some() || a.deterministic {
+        bail!(
+            "--expert-steps, --expert, --save-expert and --deterministic are for control tasks, not --env ultrasound"
+        );
+    }
+    if a.format != crate::control::DemoFormat::Ptrank {
+        bail!(
+            "--format is for control tasks; ultrasound demonstrations are written as frame folders and a ptrank .npz"
+        );
+    }
     let mut config: SimulateConfig = match &a.config {
         Some(p) => read_toml(p)?,
         None => SimulateConfig::default(),

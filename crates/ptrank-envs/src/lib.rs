@@ -6,6 +6,7 @@
 //! demonstrations"): 10 × 10 cells by default in the study, peak 1, width 1.5;
 //! [`UltrasoundPhantom`], a simulated B-mode imaging phantom for the ultrasound study; and
 //! [`Pendulum`] and [`Acrobot`], gymnasium's Pendulum-v1 and Acrobot-v1, step for step.
+//! With the `mujoco` feature, the module `mujoco` adds gymnasium's Hopper-v5, HalfCheetah-v5 and Ant-v5 on MuJoCo 3.17.0.
 //!
 //! ```
 //! use ptrank_envs::{GridAction, GridWorld};
@@ -20,6 +21,8 @@
 pub mod acrobot;
 pub mod check;
 pub mod grid;
+#[cfg(feature = "mujoco")]
+pub mod mujoco;
 pub mod pendulum;
 pub mod ultrasound;
 

@@ -24,6 +24,7 @@
 //!
 //! [`RewardLearner::fit`]: ptrank_core::RewardLearner::fit
 
+pub mod adversarial;
 pub mod baseline_files;
 pub mod drex;
 pub mod encoder;
@@ -40,6 +41,7 @@ pub mod rating;
 pub mod saved;
 pub mod trex;
 
+pub use adversarial::{AdversarialConfig, AdversarialKind, AdversarialTrainer};
 pub use drex::DrexConfig;
 pub use gp_ptr::{FitReport, GpPtr, GpPtrConfig};
 pub use latent::{LatentConfig, LatentKind, LatentModel};

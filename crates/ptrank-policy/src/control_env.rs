@@ -20,6 +20,9 @@
 //! assert!(step.reward <= 0.0 && !step.terminated && !step.truncated);
 //! ```
 
+#[cfg(feature = "mujoco")]
+pub mod mujoco;
+
 use std::f64::consts::PI;
 
 use ptrank_core::{Error, Result};

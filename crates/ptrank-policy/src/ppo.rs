@@ -9,7 +9,7 @@
 //!
 //! A training iteration collects `n_steps` steps from each of `n_envs` envs with the inference
 //! net (no autodiff; one forward per step over all envs), computes GAE(γ, λ) advantages
-//! ([`gae`]), then takes `n_epochs` passes of shuffled minibatches of clipped-surrogate steps on
+//! ([`gae()`]), then takes `n_epochs` passes of shuffled minibatches of clipped-surrogate steps on
 //! the autodiff device ([`update`]). Like SB3 it clips box actions to the bounds only when they
 //! are sent to the env (the buffer and the log-probabilities keep the Gaussian sample), and
 //! bootstraps `γ V(s_final)` into the last reward of an episode cut by a time limit.

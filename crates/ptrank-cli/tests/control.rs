@@ -1,0 +1,139 @@
+#![allow(clippy::unwrap_used)]
+//! `ptrank simulate demos` for control tasks (both .npz layouts, saved experts) and
+//! `ptrank reproduce control --quick`.
+
+mod common;
+
+use common::{ok, ptrank, s};
+use ptrank_core::io::{ReadOptions, read_demonstrations};
+
+#[test]
+fn control_demos_in_both_layouts_from_a_saved_expert() {
+    let dir = tempfile::tempdir().unwrap();
+    let (npz, imitation, expert) =
+        (dir.path().join("demos.npz"), dir.path().join("imitation.npz"), dir.path().join("expert"));
+    let out = ok(&ptrank(&[
+        "simulate",
+        "demos",
+        "--env",
+        "pendulum",
+        "--count",
+        "3",
+        "--expert-steps",
+        "2048",
+        "--save-expert",
+        s(&expert),
+        "--out",
+        s(&npz),
+    ]));
+    assert!(out.contains("recorded 3 demonstrations of Pendulum-v1"), "{out}");
+    // The same expert and seed, loaded instead of trained: the same episodes, in imitation's layout.
+    ok(&ptrank(&[
+        "simulate",
+        "demos",
+        "--env",
+        "pendulum",
+        "--count",
+        "3",
+        "--expert",
+        s(&expert),
+        "--format",
+        "imitation",
+        "--out",
+        s(&imitation),
+    ]));
+    let a = read_demonstrations(&npz, &ReadOptions::default()).unwrap();
+    let b = read_demonstrations(&imitation, &ReadOptions::default()).unwrap();
+    assert_eq!(a.len(), 3);
+    for (x, y) in a.trajectories().iter().zip(b.trajectories()) {
+        assert_eq!(x.len(), 201);
+        assert_eq!(x.obs(), y.obs());
+        assert_eq!(x.actions().unwrap(), y.actions().unwrap());
+        assert_eq!(x.actions().unwrap().nrows(), 200);
+        assert!(x.actions().unwrap().iter().all(|a| (-2.0..=2.0).contains(a)));
+    }
+    // Control-only flags are refused for ultrasound and vice versa, and an acrobot expert is
+    // not a pendulum one.
+    let bad = ptrank(&[
+        "simulate",
+        "demos",
+        "--env",
+        "ultrasound",
+        "--expert-steps",
+        "10",
+        "--out",
+        s(&dir.path().join("u")),
+    ]);
+    assert!(!bad.status.success());
+    let bad =
+        ptrank(&["simulate", "demos", "--env", "acrobot", "--frames", "10", "--out", s(&dir.path().join("x.npz"))]);
+    assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("--frames"));
+    let bad = ptrank(&[
+        "simulate",
+        "demos",
+        "--env",
+        "acrobot",
+        "--expert",
+        s(&expert),
+        "--out",
+        s(&dir.path().join("y.npz")),
+    ]);
+    assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("another task"));
+    let bad =
+        ptrank(&["simulate", "demos", "--env", "pendulum", "--expert", s(&dir.path().join("none")), "--out", s(&npz)]);
+    assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("none"));
+    // The earlier file is untouched by the failed run.
+    assert_eq!(read_demonstrations(&npz, &ReadOptions::default()).unwrap().len(), 3);
+}
+
+#[test]
+fn quick_control_study_writes_every_output() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("control");
+    let stdout =
+        ok(&ptrank(&["reproduce", "control", "--env", "pendulum", "--quick", "--seeds", "1", "--out", s(&out)]));
+    assert!(stdout.contains("| GAIL |") && stdout.contains("-189.2"), "{stdout}");
+    for f in
+        ["summary.md", "results.csv", "curves.csv", "curves.png", "config.toml", "demos.npz", "demos-imitation.npz"]
+    {
+        assert!(out.join(f).is_file(), "{f}");
+    }
+    let results = std::fs::read_to_string(out.join("results.csv")).unwrap();
+    assert_eq!(results.lines().count(), 1 + 1 + 3, "{results}");
+    // Its config reruns it; a config for another task is refused.
+    let again = dir.path().join("again");
+    ok(&ptrank(&[
+        "reproduce",
+        "control",
+        "--env",
+        "pendulum",
+        "--config",
+        s(&out.join("config.toml")),
+        "--out",
+        s(&again),
+    ]));
+    assert_eq!(
+        std::fs::read_to_string(again.join("results.csv"))
+            .unwrap()
+            .lines()
+            .map(|l| l.rsplit_once(',').unwrap().0.to_string())
+            .collect::<Vec<_>>(),
+        results.lines().map(|l| l.rsplit_once(',').unwrap().0.to_string()).collect::<Vec<_>>()
+    );
+    let bad = ptrank(&[
+        "reproduce",
+        "control",
+        "--env",
+        "acrobot",
+        "--config",
+        s(&out.join("config.toml")),
+        "--out",
+        s(&again),
+    ]);
+    assert!(!bad.status.success());
+    // MuJoCo tasks need the feature (or, with it, the assets); either way a clear error or a run.
+    if !cfg!(feature = "mujoco") {
+        let bad = ptrank(&["reproduce", "control", "--env", "hopper", "--quick", "--out", s(&dir.path().join("h"))]);
+        assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("mujoco"));
+    }
+}
