@@ -122,7 +122,8 @@ pub fn simulate_control_demos(a: &ControlDemos<'_>) -> Result<()> {
     match a.format {
         DemoFormat::Ptrank => write_npz(a.out, &demos)?,
         DemoFormat::Imitation => {
-            let terminal: Vec<bool> = episodes.iter().map(|e| e.terminated).collect();
+            // imitation's rollouts mark every finished episode terminal, time limits included.
+            let terminal = vec![true; episodes.len()];
             let discrete = matches!(env.action_space(), ActionSpace::Discrete(_));
             write_imitation_npz(a.out, &demos, &terminal, discrete)?;
         }
@@ -175,6 +176,11 @@ pub struct ControlArgs {
 /// Runs `reproduce control`.
 pub fn run_reproduce_control(a: &ControlArgs) -> Result<()> {
     let task: ControlTask = a.env.into();
+    if a.config.is_some() && a.quick {
+        bail!(
+            "--quick and --config exclude each other (a config holds every setting; see `config.toml` of a --quick run)"
+        );
+    }
     let mut study: ControlStudy = match (&a.config, a.quick) {
         (Some(p), _) => read_toml(p)?,
         (None, true) => ControlStudy::quick(task),

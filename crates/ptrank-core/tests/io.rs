@@ -189,8 +189,9 @@ fn imitation_npz_written_by_us_reads_back() {
         assert_eq!(terminal.to_vec(), vec![true, false]);
         let indices: Array1<i64> = npz.by_name("indices").unwrap();
         assert_eq!(indices.to_vec(), vec![3]);
-        let infos: Array1<i8> = npz.by_name("infos").unwrap();
-        assert_eq!(infos.len(), 5);
+        // `infos` is an object array (pickled empty dicts), which ndarray-npy cannot read.
+        assert!(npz.names().unwrap().iter().any(|n| n.starts_with("infos")));
+        assert!(npz.by_name::<ndarray::OwnedRepr<i8>, ndarray::Ix1>("infos").is_err());
     }
     assert!(write_imitation_npz(&dir.path().join("x.npz"), &demos, &[true], false).is_err());
 }

@@ -284,6 +284,7 @@ impl ControlStudy {
         if self.methods.is_empty() {
             bail!("no methods to run");
         }
+        self.adversarial.validate().context("[adversarial]")?;
         Ok(())
     }
 }
@@ -439,6 +440,15 @@ pub fn run_control(study: &ControlStudy, seed: u64, say: &(dyn Fn(&str) + Sync))
     say(&format!("expert: {mean:.1} ± {std:.1} over {} test episodes", study.test_episodes));
     let episodes = record_demos(study, &expert, study.demos, stage_seed(seed, "demos", 0))?;
     let demos = to_demonstrations(&episodes)?;
+    let transitions: usize = episodes.iter().map(ControlEpisode::len).sum();
+    let adversarial = study.methods.iter().any(|m| *m != ControlMethod::MlPtr);
+    if adversarial && transitions < study.adversarial.demo_batch_size {
+        bail!(
+            "the {} demonstrations hold {transitions} transitions, fewer than GAIL/AIRL's demo_batch_size {} (record more demonstrations or lower [adversarial] demo_batch_size)",
+            episodes.len(),
+            study.adversarial.demo_batch_size
+        );
+    }
     let mean_demo = episodes.iter().map(ControlEpisode::total_reward).sum::<f64>() / episodes.len() as f64;
     say(&format!("{} demonstrations, mean return {mean_demo:.1}", episodes.len()));
     let jobs: Vec<(ControlMethod, usize)> =

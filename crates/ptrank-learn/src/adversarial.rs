@@ -110,6 +110,18 @@
 //! observations with the agent's current running statistics, which at step 1 already include
 //! rollout `k`'s observations (imitation's policies carry no such statistics).
 //!
+//! ## Where it differs from imitation's defaults
+//!
+//! - **Variable horizons are accepted.** imitation refuses episodes of different lengths unless
+//!   `allow_variable_horizon=True` (its examples use fixed-horizon envs). Acrobot, Hopper and Ant
+//!   end early, and ptrank runs them as imitation does with that flag on: GAIL's reward
+//!   `softplus(L) > 0` then also pays for staying alive, and AIRL's `f` has no fixed sign.
+//! - **The generator normalises its observations** (ptrank's PPO default, SB3's
+//!   `VecNormalize(norm_obs=True)`); imitation's examples use PPO on raw observations.
+//! - **The replay buffer keeps the newest rows in env-major order**, so with several envs and a
+//!   rollout larger than `gen_replay_buffer_capacity` it keeps the last envs' rows; imitation's
+//!   default capacity is the rollout size, and ours (2048) is that for the default single env.
+//!
 //! ```no_run
 //! use ptrank_core::Silent;
 //! use ptrank_learn::adversarial::{AdversarialConfig, AdversarialKind, AdversarialTrainer};

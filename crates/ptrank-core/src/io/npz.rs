@@ -155,7 +155,7 @@ fn read_ptrank(npz: &mut Npz, path: &Path, has: &dyn Fn(&str) -> bool) -> Result
     let (obs, shape) = flatten_rows(read_float(npz, path, "obs")?, path, "obs")?;
     let lengths = split_lengths(&read_ints(npz, path, "lengths")?, obs.nrows(), path)?;
     let total = obs.nrows();
-    let steps = total - lengths.len();
+    let steps = total.saturating_sub(lengths.len());
     // (array, one row per transition rather than per frame)
     let per_row = |npz: &mut Npz, key: &str, transitions: bool| -> Result<Option<(Array2<f32>, bool)>> {
         if !has(key) {
@@ -301,13 +301,16 @@ pub fn write_npz(path: &Path, demos: &Demonstrations) -> Result<()> {
 /// `imitation.data.serialize.load` reads as `TrajectoryWithRew`s: `obs` (every frame, `T + 1`
 /// per trajectory of `T` transitions), `acts` and `rews` (float32, one row per transition),
 /// `indices` (int64 split points of `acts`), `terminal` (bool, one per trajectory) and `infos`
-/// (one int8 zero per transition: imitation's loader splits `infos`, which it would otherwise
-/// take as pickled dicts; ptrank has none to write). With `discrete`, `acts` holds int64 indices
-/// (the argmax of each one-hot action row), as imitation stores a `Discrete` space's actions.
+/// (an object array of empty dicts, one per transition, pickled as numpy stores object arrays,
+/// so imitation's `rollout_stats` and the like can call `info.get(…)`). With `discrete`, `acts`
+/// holds int64 indices (the argmax of each one-hot action row), as imitation stores a
+/// `Discrete` space's actions.
 ///
 /// Every demonstration needs actions and rewards with one row per transition, and `terminal`
-/// one flag per demonstration.
+/// one flag per demonstration (imitation's own rollouts mark every finished episode terminal,
+/// time limits included).
 pub fn write_imitation_npz(path: &Path, demos: &Demonstrations, terminal: &[bool], discrete: bool) -> Result<()> {
+    use ndarray_npy::WriteNpyExt;
     let trajs = demos.trajectories();
     if terminal.len() != trajs.len() {
         return Err(Error::InvalidData(format!(
@@ -342,30 +345,68 @@ pub fn write_imitation_npz(path: &Path, demos: &Demonstrations, terminal: &[bool
         at += (t.len() - 1) as i64;
         indices.push(at);
     }
-    let write_err = |e: ndarray_npy::WriteNpzError| Error::format(path, format!("cannot write .npz: {e}"));
+    let npy_err = |e: ndarray_npy::WriteNpyError| Error::format(path, format!("cannot write .npz: {e}"));
+    let mut entries: Vec<(&str, Vec<u8>)> = Vec::new();
+    let mut put =
+        |name: &'static str, write: &dyn Fn(&mut Vec<u8>) -> std::result::Result<(), ndarray_npy::WriteNpyError>| {
+            let mut bytes = Vec::new();
+            write(&mut bytes).map_err(npy_err)?;
+            entries.push((name, bytes));
+            Ok::<(), Error>(())
+        };
+    put("obs", &|b| obs.write_npy(b))?;
+    if discrete {
+        let idx: Array1<i64> = acts
+            .rows()
+            .into_iter()
+            .map(|row| row.iter().enumerate().fold(0usize, |best, (j, &v)| if v > row[best] { j } else { best }) as i64)
+            .collect();
+        put("acts", &|b| idx.write_npy(b))?;
+    } else {
+        put("acts", &|b| acts.write_npy(b))?;
+    }
+    let rews = Array1::from(rews);
+    put("rews", &|b| rews.write_npy(b))?;
+    let indices = Array1::from(indices);
+    put("indices", &|b| indices.write_npy(b))?;
+    let terminal = Array1::from(terminal.to_vec());
+    put("terminal", &|b| terminal.write_npy(b))?;
+    entries.push(("infos", empty_dicts_npy(steps)));
+    let zip_err = |e: zip::result::ZipError| Error::format(path, format!("cannot write .npz: {e}"));
     write_file_atomically(path, |w| {
-        let mut buf = std::io::Cursor::new(Vec::new());
-        {
-            let mut npz = NpzWriter::new(&mut buf);
-            npz.add_array("obs", &obs).map_err(write_err)?;
-            if discrete {
-                let idx: Array1<i64> = acts
-                    .rows()
-                    .into_iter()
-                    .map(|row| {
-                        row.iter().enumerate().fold(0usize, |best, (j, &v)| if v > row[best] { j } else { best }) as i64
-                    })
-                    .collect();
-                npz.add_array("acts", &idx).map_err(write_err)?;
-            } else {
-                npz.add_array("acts", &acts).map_err(write_err)?;
-            }
-            npz.add_array("rews", &Array1::from(rews.clone())).map_err(write_err)?;
-            npz.add_array("indices", &Array1::from(indices.clone())).map_err(write_err)?;
-            npz.add_array("terminal", &Array1::from(terminal.to_vec())).map_err(write_err)?;
-            npz.add_array("infos", &Array1::<i8>::zeros(steps)).map_err(write_err)?;
-            npz.finish().map_err(write_err)?;
+        let mut zip = zip::ZipWriter::new(std::io::Cursor::new(Vec::new()));
+        let options = zip::write::SimpleFileOptions::default()
+            .compression_method(zip::CompressionMethod::Stored)
+            .large_file(true);
+        for (name, bytes) in &entries {
+            zip.start_file(format!("{name}.npy"), options).map_err(zip_err)?;
+            std::io::Write::write_all(&mut zip, bytes).map_err(|e| Error::io(path, e))?;
         }
+        let buf = zip.finish().map_err(zip_err)?;
         w.write_all(buf.get_ref()).map_err(|e| Error::io(path, e))
     })
+}
+
+/// A `.npy` of a 1-D object array of `n` empty dicts, as `np.save` writes one: the header with
+/// `descr '|O'`, then a pickle (protocol 2) of the elements, which `np.load(allow_pickle=True)`
+/// returns as they are. (ptrank's reader skips such arrays.)
+fn empty_dicts_npy(n: usize) -> Vec<u8> {
+    let dict = format!("{{'descr': '|O', 'fortran_order': False, 'shape': ({n},), }}");
+    // magic (6) + version (2) + header length (2) + header, padded with spaces to a multiple of
+    // 64 and ended by a newline.
+    let unpadded = 10 + dict.len() + 1;
+    let header = format!("{dict}{}\n", " ".repeat(unpadded.next_multiple_of(64) - unpadded));
+    let mut out = Vec::with_capacity(10 + header.len() + n + 8);
+    out.extend_from_slice(b"\x93NUMPY\x01\x00");
+    out.extend_from_slice(&(header.len() as u16).to_le_bytes());
+    out.extend_from_slice(header.as_bytes());
+    // PROTO 2, EMPTY_LIST, then MARK, n × EMPTY_DICT, APPENDS (absent when n = 0), STOP.
+    out.extend_from_slice(&[0x80, 0x02, b']']);
+    if n > 0 {
+        out.push(b'(');
+        out.extend(std::iter::repeat_n(b'}', n));
+        out.push(b'e');
+    }
+    out.push(b'.');
+    out
 }

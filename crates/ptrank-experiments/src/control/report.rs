@@ -100,7 +100,8 @@ pub fn summary(study: &ControlStudy, seed: u64, r: &ControlResults) -> String {
 pub fn write(out: &Path, study: &ControlStudy, seed: u64, r: &ControlResults) -> Result<()> {
     let config = toml::to_string(study).context("cannot serialise the study config")?;
     let demos = to_demonstrations(&r.episodes)?;
-    let terminal: Vec<bool> = r.episodes.iter().map(|e| e.terminated).collect();
+    // imitation's rollouts mark every finished episode terminal, time limits included.
+    let terminal = vec![true; r.episodes.len()];
     let discrete = matches!(study.task.make_env()?.action_space(), ActionSpace::Discrete(_));
     write_dir_atomically(out, |tmp| {
         let io = |p: &Path, e: std::io::Error| ptrank_core::Error::io(p, e);

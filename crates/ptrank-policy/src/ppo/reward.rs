@@ -61,10 +61,12 @@ impl RolloutReward for StateReward<'_> {
 }
 
 /// A state reward model whose outputs are standardised by the running mean and variance of
-/// every reward it has given so far (SB3-style running statistics from a count of 1e-4),
-/// updated with each rollout before it is normalised —
-/// imitation's `NormalizedRewardNet` with a `RunningNorm` output layer, the output
-/// normalisation of the PTR author's published variant: `(r − mean) / sqrt(var + ε)`, ε = 1e-5.
+/// every reward it has given so far: `(r − mean) / sqrt(var + ε)`, ε = 1e-5 — the output
+/// normalisation of the PTR author's published variant, after imitation's
+/// `NormalizedRewardNet` with a `RunningNorm` output layer. One deliberate difference: imitation
+/// normalises each env step's rewards with the statistics from before them and then updates;
+/// here a whole rollout updates the statistics (SB3-style, from a count of 1e-4) before it is
+/// normalised, so the first rollout is not scaled by the variance of a handful of rewards.
 pub struct NormalizedReward<'a> {
     model: &'a dyn RewardModel,
     stats: RunningMeanStd,
