@@ -1,8 +1,10 @@
 //! With the `mujoco` feature, embeds an rpath to the folder of `libmujoco.so` (the
-//! `MUJOCO_DYNAMIC_LINK_DIR` that mujoco-rs links from, set in `.cargo/config.toml`) into this
-//! crate's tests, examples and benches, so they run without `LD_LIBRARY_PATH`. Link arguments do
-//! not reach dependent crates: a binary of another crate needs the same lines in its own build
-//! script. Without the feature this does nothing.
+//! `MUJOCO_DYNAMIC_LINK_DIR` that mujoco-rs links from, set in `.cargo/config.toml`) into the
+//! tests, examples, benches and binaries of the crate building it, so they run without
+//! `LD_LIBRARY_PATH`. Link arguments do
+//! not reach dependent crates, so every crate with MuJoCo binaries or tests names this file as
+//! its `build` script (ptrank-envs, -policy, -experiments, -cli). Without the feature this does
+//! nothing.
 
 fn main() {
     println!("cargo::rerun-if-env-changed=MUJOCO_DYNAMIC_LINK_DIR");
