@@ -20,6 +20,8 @@ use rand::{Rng, RngExt};
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
+use crate::bench_report::peak_rss_mib;
+
 /// Benchmarks.
 #[derive(Debug, Subcommand)]
 pub enum BenchCommand {
@@ -318,13 +320,6 @@ pub fn synthetic_exploratory(total: usize, demos: usize, rng: &mut dyn Rng) -> R
     Ok(Demonstrations::new(trajs)?)
 }
 
-pub fn peak_rss_mib() -> Option<f64> {
-    let status = std::fs::read_to_string("/proc/self/status").ok()?;
-    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
-    let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
-    Some(kb / 1024.0)
-}
-
 fn write_text(path: &Path, text: &str) -> Result<()> {
     write_file_atomically(path, |w| w.write_all(text.as_bytes()).map_err(|e| ptrank_core::Error::io(path, e)))?;
     Ok(())
@@ -356,7 +351,7 @@ fn run_gp_ptr(args: &GpPtrBenchArgs) -> Result<()> {
         return Ok(());
     }
     let mut config = match &args.config {
-        Some(p) => crate::fit::read_config(p)?,
+        Some(p) => crate::config_file::read_toml::<ptrank_learn::GpPtrConfig>(p)?,
         None => GpPtrConfig::default(),
     };
     config.inference = ptrank_learn::gp_ptr::Inference::Dense;

@@ -81,14 +81,6 @@ fn one_epoch(batch: usize, optimizer: OptimizerKind, weight_decay: f64) -> Train
     TrainConfig { epochs: 1, batch, learning_rate: 1e-4, optimizer, weight_decay, epsilon: 1e-8 }
 }
 
-pub(crate) fn print_line(mode: &str, fields: serde_json::Value) {
-    let mut obj = serde_json::json!({ "peer": "ptrank", "mode": mode });
-    if let (Some(o), Some(f)) = (obj.as_object_mut(), fields.as_object()) {
-        o.extend(f.clone());
-    }
-    println!("{obj}");
-}
-
 /// Runs `bench ml-ptr-vae`.
 pub fn run_ml_ptr_vae(a: &MlPtrVaeBenchArgs) -> Result<()> {
     let compute = Compute::parse(&a.device)?;
@@ -114,12 +106,12 @@ pub fn run_ml_ptr_vae(a: &MlPtrVaeBenchArgs) -> Result<()> {
     let start = Instant::now();
     train(&objective, net, &config, 5, &Checkpointing::default(), &device, &mut clock)?;
     let s = seconds_per_step(&clock, start, a.warmup);
-    print_line(
+    crate::bench_report::print_line(
         "ml-ptr-vae",
         serde_json::json!({
             "backend": "burn 0.22.1", "device": a.device, "pairs": a.pairs, "image_size": a.image_size, "steps": a.steps,
             "seconds_per_step": s, "images_per_second": (2 * a.pairs) as f64 / s,
-            "peak_rss_mib": crate::bench::peak_rss_mib(),
+            "peak_rss_mib": crate::bench_report::peak_rss_mib(),
             "threads": rayon_threads(),
         }),
     );
@@ -141,12 +133,12 @@ pub fn run_ml_ptr(a: &MlPtrBenchArgs) -> Result<()> {
     let start = Instant::now();
     train(&objective, net, &config, 5, &Checkpointing::default(), &device, &mut clock)?;
     let total = start.elapsed().as_secs_f64();
-    print_line(
+    crate::bench_report::print_line(
         "ml-ptr",
         serde_json::json!({
             "backend": "burn 0.22.1", "device": a.device, "pairs": a.pairs, "dim": a.dim, "steps": a.steps,
             "seconds_total": total, "seconds_per_step": total / a.steps as f64,
-            "peak_rss_mib": crate::bench::peak_rss_mib(),
+            "peak_rss_mib": crate::bench_report::peak_rss_mib(),
         }),
     );
     Ok(())
@@ -181,7 +173,7 @@ pub fn run_phantom(a: &PhantomBenchArgs) -> Result<()> {
     let frames = phantom.render_batch(&poses);
     let batch = poses.len() as f64 / start.elapsed().as_secs_f64();
     checksum -= frames.iter().map(|f| f.quality).sum::<f64>();
-    print_line(
+    crate::bench_report::print_line(
         "phantom",
         serde_json::json!({
             "frames": poses.len(), "image_size": phantom.config().image_size,

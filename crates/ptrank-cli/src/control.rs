@@ -14,7 +14,7 @@ use ptrank_experiments::control::{
 use ptrank_policy::control_env::ActionSpace;
 use ptrank_policy::ppo::Ppo;
 
-use crate::fit::read_toml;
+use crate::config_file::read_toml;
 
 /// The control tasks on the command line.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -153,9 +153,9 @@ pub struct ControlArgs {
     /// Seeds per method (the paper: 3, best reported).
     #[arg(long)]
     pub seeds: Option<usize>,
-    /// Demonstrations from the expert (the paper: 100).
-    #[arg(long)]
-    pub demos: Option<usize>,
+    /// Demonstrations from the expert (the paper: 100; `--demos` is an older name).
+    #[arg(long, alias = "demos")]
+    pub count: Option<usize>,
     /// Env steps to train the expert (default: 1 000 000 for Pendulum, 200 000 for Acrobot).
     #[arg(long)]
     pub expert_steps: Option<u64>,
@@ -195,7 +195,7 @@ pub fn run_reproduce_control(a: &ControlArgs) -> Result<()> {
     if let Some(s) = a.seeds {
         study.seeds = s;
     }
-    if let Some(d) = a.demos {
+    if let Some(d) = a.count {
         study.demos = d;
     }
     if let Some(s) = a.expert_steps {
@@ -260,7 +260,7 @@ pub fn run_bench_control(a: &ControlBenchArgs) -> Result<()> {
             }
         }
         let s = start.elapsed().as_secs_f64();
-        crate::bench_neural::print_line(
+        crate::bench_report::print_line(
             "env",
             serde_json::json!({
                 "env": task.gym_id(), "steps": a.env_steps, "episodes": episodes, "seconds": s,
@@ -275,12 +275,12 @@ pub fn run_bench_control(a: &ControlBenchArgs) -> Result<()> {
     let start = Instant::now();
     let log = ppo.learn(vec![env], None, &mut ptrank_core::Silent)?;
     let s = start.elapsed().as_secs_f64();
-    crate::bench_neural::print_line(
+    crate::bench_report::print_line(
         "ppo",
         serde_json::json!({
             "env": task.gym_id(), "steps": log.timesteps, "seconds": s,
             "steps_per_s": log.timesteps as f64 / s,
-            "peak_rss_mib": crate::bench::peak_rss_mib(),
+            "peak_rss_mib": crate::bench_report::peak_rss_mib(),
         }),
     );
     Ok(())

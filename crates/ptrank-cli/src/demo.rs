@@ -29,9 +29,9 @@ pub struct DemoArgs {
     /// Cells per side of the grid.
     #[arg(long, default_value_t = 10)]
     pub size: usize,
-    /// Number of exploratory demonstrations.
-    #[arg(long, default_value_t = 5)]
-    pub demos: usize,
+    /// Number of exploratory demonstrations (`--demos` is an older name).
+    #[arg(long, default_value_t = 5, alias = "demos")]
+    pub count: usize,
     /// Output folder for the figure, demonstrations, model and rewards.
     #[arg(long, default_value = "ptrank-demo")]
     pub out: PathBuf,
@@ -42,8 +42,8 @@ pub fn run(args: &DemoArgs) -> Result<()> {
     if args.size < 3 || args.size > 40 {
         bail!("--size must be between 3 and 40");
     }
-    if args.demos == 0 {
-        bail!("--demos must be at least 1");
+    if args.count == 0 {
+        bail!("--count must be at least 1");
     }
     let start = Instant::now();
     let mut rng = rng_from_seed(args.seed);
@@ -51,7 +51,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
     let explorer = GpMpcExplorer::default();
     let mut paths = Vec::new();
     let mut trajs = Vec::new();
-    while paths.len() < args.demos {
+    while paths.len() < args.count {
         let from = world.random_cell(&mut rng);
         if from == world.goal {
             continue;
@@ -103,7 +103,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
 
     std::fs::create_dir_all(&args.out).map_err(|e| anyhow::anyhow!("{}: {e}", args.out.display()))?;
     write_npz(&args.out.join("demos.npz"), &demos)?;
-    SavedModel::GpPtr(model).save(&args.out.join("model"), Some(args.seed))?;
+    SavedModel::from(model).save(&args.out.join("model"), Some(args.seed))?;
     write_file_atomically(&args.out.join("cells.csv"), |w| {
         let mut text = String::from("x,y,true_reward,reward_mean,reward_std\n");
         for (i, &(x, y)) in cells.iter().enumerate() {

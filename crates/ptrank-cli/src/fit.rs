@@ -1,49 +1,27 @@
-//! `ptrank fit`.
+//! `ptrank fit`: any learner of the catalogue (`ptrank_learn::catalogue`), one code path.
 
-use std::path::{Path, PathBuf};
-use std::time::Instant;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use anyhow::{Context, Result, bail};
-use clap::{Args, ValueEnum};
+use clap::Args;
+use clap::builder::{PossibleValue, PossibleValuesParser};
 use ptrank_core::io::{ReadOptions, read_demonstrations};
-use ptrank_core::{Comparisons, rng_from_seed};
-use ptrank_learn::baseline_files::{D_REX, T_REX};
-use ptrank_learn::gp_ptr::{DENSE_STATE_LIMIT, Inference};
-use ptrank_learn::{DrexConfig, GpLtrConfig, GpMeIrlConfig, GpPtrConfig, RewardLearner, SavedModel, TrexConfig};
+use ptrank_core::{Comparisons, Control, Observer, Progress};
+use ptrank_learn::catalogue::{self, FitData, LEARNERS, LearnerEntry, Overrides, Run, Setting};
+use ptrank_learn::{NeuralModel, SavedModel};
+use ptrank_nn::Compute;
+use ptrank_nn::train::Checkpointing;
 
+use crate::config_file::read_text;
 use crate::progress::BarObserver;
 
-/// Which learner to fit.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum Learner {
-    /// Probabilistic temporal ranking with a Gaussian-process reward, fitted by ADVI.
-    GpPtr,
-    /// Baseline: GP regression of the reward to normalised time t/(T−1).
-    GpLtr,
-    /// Baseline: maximum-entropy IRL with a GP reward (grid-world states; see --grid-size).
-    GpMeIrl,
-    /// Baseline: T-REX, demonstrations ranked by length (shorter better).
-    TRex,
-    /// Baseline: D-REX, noise-injected behaviour-cloning rollouts in the grid world (see --grid-size).
-    DRex,
-    /// Neural PTR: ranking loss on a reward net (RewardNet on states; conv encoder on images).
-    MlPtr,
-    /// Neural PTR on images, trained jointly with the convolutional VAE (the paper's loss).
-    MlPtrVae,
-    /// The convolutional VAE alone: an encoder for the VAE* learners (--encoder).
-    Vae,
-    /// GP-PTR on a pretrained VAE's latent mean (GP-PTR-VAE*).
-    GpPtrVae,
-    /// Baseline: GP-LTR on a VAE latent.
-    LtrVae,
-    /// Baseline: T-REX on a VAE latent, demonstrations ranked by length.
-    TrexVae,
-    /// Baseline: cosine similarity of a frame's latent to the demonstrations' final frames.
-    ServoVae,
-    /// Baseline: max-ent IRL with a GP reward on a VAE latent (sampled partition function).
-    GpMeVae,
-    /// Baseline: max-ent IRL with a network reward on a VAE latent (sampled partition function).
-    DeepMeVae,
+/// `--learner`'s values: every row of the catalogue, with its older names as aliases.
+fn learner_values() -> PossibleValuesParser {
+    PossibleValuesParser::new(
+        LEARNERS.iter().map(|e| PossibleValue::new(e.name).help(e.about).aliases(e.aliases.iter().copied())),
+    )
 }
 
 /// Fit a reward model to demonstrations.
@@ -52,220 +30,208 @@ pub struct FitArgs {
     /// Demonstrations: a folder of frame folders or CSV files, or a `.npz`.
     #[arg(long)]
     pub demos: PathBuf,
-    /// The learner.
-    #[arg(long, value_enum, default_value = "gp-ptr")]
-    pub learner: Learner,
+    /// The learner. Each takes the flags its help names; any other flag is refused.
+    #[arg(long, value_parser = learner_values(), default_value = "gp-ptr")]
+    pub learner: String,
     /// Number of comparisons to sample (default: 10 per frame).
     #[arg(long)]
     pub pairs: Option<usize>,
     /// Fit on these comparisons (`demo,t1,t2,g`; g = 1 when frame t2 is preferred) instead of
-    /// sampling them.
+    /// sampling them (gp-ptr, ml-ptr, ml-ptr-vae).
     #[arg(long)]
     pub comparisons: Option<PathBuf>,
     /// Seed of every random draw.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// A TOML file with the learner's settings (gp-ptr: `[pairs]`, `[priors]`, `[advi]`; the
-    /// baselines: the fields of their `config.toml`).
+    /// A TOML file with the learner's settings (the keys of the `config.toml` its model folder
+    /// holds; missing keys take their defaults).
     #[arg(long)]
     pub config: Option<PathBuf>,
     /// Side of the grid world the demonstrations were made in (gp-me-irl and d-rex need the MDP).
     #[arg(long)]
     pub grid_size: Option<usize>,
-    /// Most ADVI iterations (overrides the config).
-    #[arg(long)]
-    pub iterations: Option<usize>,
-    /// Fit GP-PTR with M inducing points (minibatched comparisons; memory linear in the number
+    /// Most ADVI iterations of gp-ptr (the config's `max_iterations` of the mode it uses).
+    #[arg(long, alias = "iterations")]
+    pub max_iterations: Option<usize>,
+    /// Fit gp-ptr with M inducing points (minibatched comparisons; memory linear in the number
     /// of frames). Without it, inducing points are used above 2000 unique states.
     #[arg(long)]
     pub inducing: Option<usize>,
-    /// Comparisons per step (the inducing-point fit and the neural learners; frames for vae).
+    /// Items per step: comparisons (gp-ptr with inducing points, the neural learners), frames
+    /// (vae and the VAE trained by the VAE* learners).
     #[arg(long)]
     pub batch: Option<usize>,
-    /// Keep RGB frames as three channels instead of converting them to gray.
+    /// Passes over the training items (the neural learners).
+    #[arg(long)]
+    pub epochs: Option<usize>,
+    /// Learning rate of the neural learners.
+    #[arg(long, alias = "lr")]
+    pub learning_rate: Option<f64>,
+    /// Side of the square input of the conv nets (a multiple of 16; the paper: 112). Frames are
+    /// resized to it.
+    #[arg(long)]
+    pub image_size: Option<usize>,
+    /// Checkpoint folder of a neural fit (replaced atomically at each checkpoint).
+    #[arg(long)]
+    pub checkpoint: Option<PathBuf>,
+    /// Steps between checkpoints (default: only at the end or when stopped); needs --checkpoint.
+    #[arg(long)]
+    pub checkpoint_every: Option<usize>,
+    /// Continue from the checkpoint in --checkpoint.
+    #[arg(long)]
+    pub resume: bool,
+    /// Where nets train: cpu, cuda or cuda:N (cuda needs a build with `--features cuda`).
+    #[arg(long)]
+    pub device: Option<String>,
+    /// A `vae` model folder whose encoder the VAE* learners use (otherwise a VAE is trained first).
+    #[arg(long)]
+    pub encoder: Option<PathBuf>,
+    /// Keep RGB frames as three channels instead of converting them to gray (gp-ptr, gp-ltr,
+    /// t-rex; the conv nets see gray frames).
     #[arg(long)]
     pub color: bool,
     /// Output model folder (written atomically).
     #[arg(long)]
     pub out: PathBuf,
-    /// Neural learners.
-    #[command(flatten)]
-    pub neural: crate::neural_fit::NeuralArgs,
 }
 
-/// Reads a learner config from TOML.
-pub fn read_config(path: &Path) -> Result<GpPtrConfig> {
-    read_toml(path)
+impl FitArgs {
+    fn overrides(&self) -> Overrides {
+        Overrides {
+            pairs: self.pairs,
+            max_iterations: self.max_iterations,
+            inducing: self.inducing,
+            batch: self.batch,
+            epochs: self.epochs,
+            learning_rate: self.learning_rate,
+            image_size: self.image_size,
+            grid_size: self.grid_size,
+        }
+    }
+
+    /// Every setting given on the command line.
+    fn given(&self) -> Vec<Setting> {
+        let mut g = self.overrides().given();
+        let mut add = |on: bool, s: Setting| {
+            if on {
+                g.push(s);
+            }
+        };
+        add(self.comparisons.is_some(), Setting::Comparisons);
+        add(self.checkpoint.is_some() || self.checkpoint_every.is_some(), Setting::Checkpoint);
+        add(self.resume, Setting::Resume);
+        add(self.device.is_some(), Setting::Device);
+        add(self.encoder.is_some(), Setting::Encoder);
+        add(self.color, Setting::Color);
+        g
+    }
 }
 
-/// Reads any config from TOML, naming the file in errors.
-pub fn read_toml<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T> {
-    let text = std::fs::read_to_string(path).with_context(|| format!("{}: cannot read config", path.display()))?;
-    toml::from_str(&text).map_err(|e| {
-        let msg = e.message().replace('\n', " ");
-        anyhow::anyhow!("{}: invalid config: {msg}", path.display())
-    })
+/// A progress bar that asks the loop to stop after Ctrl-C.
+struct Interruptible {
+    bar: BarObserver,
+    stop: Arc<AtomicBool>,
+}
+
+impl Observer for Interruptible {
+    fn observe(&mut self, p: &Progress<'_>) -> Control {
+        self.bar.observe(p);
+        if self.stop.load(Ordering::SeqCst) { Control::Stop } else { Control::Continue }
+    }
+
+    fn finish(&mut self, summary: &str) {
+        self.bar.finish(summary);
+    }
+}
+
+/// Ctrl-C asks a training loop to stop after its current step, write a checkpoint and the model
+/// reached so far; a second one aborts.
+fn stop_on_ctrl_c() -> Arc<AtomicBool> {
+    let stop = Arc::new(AtomicBool::new(false));
+    let flag = stop.clone();
+    // A second handler cannot be installed in one process; the first one stays in force.
+    let _ = ctrlc::set_handler(move || {
+        if flag.swap(true, Ordering::SeqCst) {
+            // A second Ctrl-C, or one outside a training loop that never looked: abort.
+            eprintln!("interrupted");
+            std::process::exit(130);
+        }
+        eprintln!("stopping after this step (Ctrl-C again to abort without writing)");
+    });
+    stop
+}
+
+/// The encoder of a `vae` model folder.
+fn load_encoder(dir: &std::path::Path) -> Result<ptrank_learn::VaeEncoder> {
+    let model = SavedModel::load(dir)?;
+    match model.downcast_ref::<NeuralModel>().filter(|m| m.learner() == ptrank_learn::neural::VAE) {
+        Some(m) => m.encoder().with_context(|| format!("{}: the VAE has no encoder", dir.display())),
+        None => bail!("{}: a `{}` model, not a vae (fit one with --learner vae)", dir.display(), model.learner()),
+    }
 }
 
 /// Runs `ptrank fit`.
 pub fn run(args: &FitArgs) -> Result<()> {
-    if args.grid_size.is_some() && !matches!(args.learner, Learner::GpMeIrl | Learner::DRex) {
-        bail!("--grid-size applies to gp-me-irl and d-rex only");
+    let entry: &LearnerEntry = catalogue::learner(&args.learner)?;
+    // Installed first, so an early Ctrl-C is never lost.
+    let stop = entry.settings.contains(&Setting::Checkpoint).then(stop_on_ctrl_c);
+    entry.check(&args.given())?;
+    if args.checkpoint_every.is_some() && args.checkpoint.is_none() {
+        bail!("--checkpoint-every needs --checkpoint DIR");
     }
-    if crate::neural_fit::handles(args.learner) {
-        return crate::neural_fit::run(args);
-    }
-    let n = &args.neural;
-    if n.epochs.is_some()
-        || n.lr.is_some()
-        || n.image_size.is_some()
-        || n.checkpoint.is_some()
-        || n.resume
-        || n.encoder.is_some()
-        || n.device != "cpu"
-    {
-        bail!(
-            "--epochs, --lr, --image-size, --checkpoint, --resume, --encoder and --device apply to the neural learners"
-        );
-    }
-    if args.learner != Learner::GpPtr {
-        return run_baseline(args);
-    }
-    let mut config = match &args.config {
-        Some(p) => read_config(p)?,
-        None => GpPtrConfig::default(),
-    };
-    if let Some(p) = args.pairs {
-        if p == 0 {
-            bail!("--pairs must be at least 1");
-        }
-        config.pairs.pairs = Some(p);
-    }
-    if let Some(m) = args.inducing {
-        config.inference = Inference::Inducing;
-        config.sparse.inducing = m;
-    }
-    if let Some(b) = args.batch {
-        config.sparse.batch = b;
-    }
-    if let Some(it) = args.iterations {
-        config.advi.max_iterations = it;
-        config.sparse.max_iterations = it;
-    }
-    match &args.config {
-        Some(p) => config.validate().with_context(|| format!("{}: invalid config", p.display()))?,
-        None => config.validate()?,
-    }
+    let config = args.config.as_deref().map(read_text).transpose()?;
+    let device = args.device.as_deref().map(Compute::parse).transpose()?;
     let demos = read_demonstrations(&args.demos, &ReadOptions { keep_color: args.color })?;
-    let mut rng = rng_from_seed(args.seed);
-    let mut bar = BarObserver::new("ADVI", config.advi.max_iterations);
-    let start = Instant::now();
     let comparisons = match &args.comparisons {
-        Some(path) => Comparisons::read_csv(path, &demos)?,
-        None => config.pairs.sample(&demos, &mut rng)?,
+        Some(p) => Some(Comparisons::read_csv(p, &demos)?),
+        None => None,
     };
-    let model = config.fit_comparisons(&demos, &comparisons, &mut rng, &mut bar)?;
-    let r = model.report();
-    match (config.inference, r.inducing_points) {
-        (Inference::Auto, Some(m)) => eprintln!(
-            "note: {} unique states > {DENSE_STATE_LIMIT}: fitted with {m} inducing points (--inducing M to choose, or inference = \"dense\" in the config)",
-            r.unique_states
-        ),
-        (Inference::Dense, None) if r.unique_states > DENSE_STATE_LIMIT => eprintln!(
-            "note: dense GP-PTR on {} unique states costs O(N³) per step and O(N²) memory; --inducing M is linear",
-            r.unique_states
-        ),
-        _ => {}
+    let encoder = args.encoder.as_deref().map(load_encoder).transpose()?;
+    let data =
+        FitData { demos: &demos, comparisons: comparisons.as_ref(), encoder: encoder.as_ref(), color: args.color };
+    let overrides = args.overrides();
+    // The file alone first, so that its errors name it; then with the flags.
+    if let (Some(text), Some(path)) = (&config, &args.config) {
+        (entry.resolve)(Some(text), &Overrides::default(), &data)
+            .map_err(|e| anyhow::anyhow!("{}: invalid config: {e}", path.display()))?;
     }
-    let toml_text = toml::to_string(model.config()).context("cannot serialise the resolved config")?;
-    SavedModel::GpPtr(model.clone()).save_with(&args.out, Some(args.seed), &[("config.toml", toml_text)])?;
-    println!(
-        "fitted gp-ptr on {} demonstrations: {} frames, {} unique states, {} comparisons; {} iterations ({}), ELBO {:.3}, length scale {:.3}, {:.2}s",
-        demos.len(),
-        r.frames,
-        r.unique_states,
-        r.comparisons,
-        r.iterations,
-        if r.converged { "converged" } else { "iteration cap" },
-        r.final_elbo,
-        r.lengthscale,
-        start.elapsed().as_secs_f64()
-    );
-    if let Some(m) = r.inducing_points {
-        println!("inducing points: {m}, {} comparisons per step", config.sparse.batch);
+    (entry.resolve)(config.as_deref(), &overrides, &data)?;
+    if entry.settings.contains(&Setting::Encoder) && encoder.is_none() {
+        eprintln!("no --encoder: training a VAE on the frames first");
     }
-    println!("model written to {}", args.out.display());
-    Ok(())
-}
-
-/// The learner's config: from `--config`, or its defaults.
-fn baseline_config<T: serde::de::DeserializeOwned + Default>(args: &FitArgs) -> Result<T> {
-    match &args.config {
-        Some(p) => read_toml(p),
-        None => Ok(T::default()),
-    }
-}
-
-fn run_baseline(args: &FitArgs) -> Result<()> {
-    if args.comparisons.is_some()
-        || args.pairs.is_some()
-        || args.iterations.is_some()
-        || args.inducing.is_some()
-        || args.batch.is_some()
-    {
-        bail!(
-            "--comparisons, --pairs, --iterations, --inducing and --batch apply to gp-ptr only; baselines take --config"
-        );
-    }
-    let demos = read_demonstrations(&args.demos, &ReadOptions { keep_color: args.color })?;
-    let mut rng = rng_from_seed(args.seed);
-    let start = Instant::now();
-    let shape = demos.obs_shape().to_vec();
-    let fitted = || -> Result<(SavedModel, String)> {
-        Ok(match args.learner {
-            Learner::GpLtr => {
-                let c: GpLtrConfig = baseline_config(args)?;
-                (SavedModel::GpLtr(c.fit(&demos, &mut rng)?, shape), toml::to_string(&c)?)
-            }
-            Learner::GpMeIrl => {
-                let mut c: GpMeIrlConfig = baseline_config(args)?;
-                if let Some(g) = args.grid_size {
-                    c.grid_size = g;
-                }
-                (SavedModel::GpMeIrl(c.fit(&demos, &mut rng)?, c.clone(), shape), toml::to_string(&c)?)
-            }
-            Learner::TRex => {
-                let c: TrexConfig = baseline_config(args)?;
-                let json = serde_json::to_value(&c)?;
-                (SavedModel::Trex(c.fit(&demos, &mut rng)?, T_REX, json), toml::to_string(&c)?)
-            }
-            Learner::DRex => {
-                let mut c: DrexConfig = baseline_config(args)?;
-                if let Some(g) = args.grid_size {
-                    c.grid_size = g;
-                }
-                let json = serde_json::to_value(&c)?;
-                (SavedModel::Trex(c.fit(&demos, &mut rng)?, D_REX, json), toml::to_string(&c)?)
-            }
-            _ => unreachable!("handled by run"),
-        })
+    let bar = BarObserver::new(entry.name, 1);
+    let mut interruptible;
+    let mut plain;
+    let observer: &mut dyn Observer = match stop {
+        Some(stop) => {
+            interruptible = Interruptible { bar, stop };
+            &mut interruptible
+        }
+        None => {
+            plain = bar;
+            &mut plain
+        }
     };
-    let (model, toml_text) = fitted().with_context(|| {
-        let hint = if matches!(args.learner, Learner::GpMeIrl | Learner::DRex) {
-            " (grid learners: see --grid-size)"
-        } else {
-            ""
-        };
+    let mut run = Run {
+        checkpoints: Checkpointing {
+            dir: args.checkpoint.clone(),
+            every: args.checkpoint_every.unwrap_or(0),
+            resume: args.resume,
+        },
+        device,
+        observer: Some(observer),
+    };
+    let fitted = entry.fit(config.as_deref(), &overrides, &data, args.seed, &mut run).with_context(|| {
+        let hint = if entry.settings.contains(&Setting::GridSize) { " (grid learners: see --grid-size)" } else { "" };
         format!("{}{hint}", args.demos.display())
     })?;
-    model.save_with(&args.out, Some(args.seed), &[("config.toml", toml_text)])?;
-    println!(
-        "fitted {} on {} demonstrations ({} frames) in {:.2}s",
-        model.learner(),
-        demos.len(),
-        demos.total_frames(),
-        start.elapsed().as_secs_f64()
-    );
+    for note in &fitted.notes {
+        eprintln!("{note}");
+    }
+    fitted.model.save_with(&args.out, Some(args.seed), &[("config.toml", fitted.config_toml.clone())])?;
+    for line in &fitted.summary {
+        println!("{line}");
+    }
     println!("model written to {}", args.out.display());
     Ok(())
 }

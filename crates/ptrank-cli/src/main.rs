@@ -2,10 +2,11 @@
 
 mod bench;
 mod bench_neural;
+mod bench_report;
+mod config_file;
 mod control;
 mod demo;
 mod fit;
-mod neural_fit;
 mod predict;
 mod progress;
 mod rate;
@@ -40,14 +41,16 @@ enum Command {
     Saliency(saliency::SaliencyArgs),
     /// Turn pairwise image comparisons into ratings (a Bayesian pairwise ranking model).
     Rate(rate::RateArgs),
-    /// Simulators: exploratory ultrasound scanning demonstrations.
+    /// Simulators: demonstrations on the ultrasound phantom (exploratory scans) or a control task
+    /// (Pendulum, Acrobot, Hopper, HalfCheetah, Ant: a PPO expert's episodes).
     #[command(subcommand)]
     Simulate(ultrasound::SimulateCommand),
     /// One BO-UCB scanning trial of a reward model on a simulated phantom.
     Scan(ultrasound::ScanArgs),
     /// The built-in example: grid world, exploratory demonstrations, GP-PTR, figure.
     Demo(demo::DemoArgs),
-    /// The paper's studies: grid-world tables and sweeps.
+    /// The paper's studies: grid-world tables and sweeps (Tables 1–2, Figs. 7–8), the ultrasound
+    /// study (Figs. 10–13) and the control tasks (Table 3).
     #[command(subcommand)]
     Reproduce(reproduce::ReproduceCommand),
     /// Benchmarks (timings and memory for docs/PERFORMANCE.md).

@@ -18,9 +18,9 @@ pub struct PredictArgs {
     /// Model folder written by `ptrank fit`.
     #[arg(long)]
     pub model: PathBuf,
-    /// Observations: any demonstrations path.
-    #[arg(long)]
-    pub obs: PathBuf,
+    /// Demonstrations: any path `fit --demos` takes (`--obs` is an older name).
+    #[arg(long, alias = "obs")]
+    pub demos: PathBuf,
     /// Output CSV (`demo,t,reward_mean,reward_std`); stdout without it.
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -35,9 +35,9 @@ pub struct EvaluateArgs {
     /// Model folder written by `ptrank fit`.
     #[arg(long)]
     pub model: PathBuf,
-    /// Observations: any demonstrations path.
-    #[arg(long)]
-    pub obs: PathBuf,
+    /// Demonstrations: any path `fit --demos` takes (`--obs` is an older name).
+    #[arg(long, alias = "obs")]
+    pub demos: PathBuf,
     /// Ground truth, a `demo,t,value` CSV.
     #[arg(long)]
     pub truth: PathBuf,
@@ -77,7 +77,7 @@ pub fn predict_rows(model: &dyn UncertainReward, demos: &Demonstrations) -> Resu
 
 /// Runs `ptrank predict`.
 pub fn run_predict(args: &PredictArgs) -> Result<()> {
-    let (model, demos) = load(&args.model, &args.obs, args.color)?;
+    let (model, demos) = load(&args.model, &args.demos, args.color)?;
     let rows = predict_rows(&model, &demos)?;
     match &args.out {
         Some(path) => {
@@ -107,7 +107,7 @@ pub struct Agreement {
 
 /// Runs `ptrank evaluate`.
 pub fn run_evaluate(args: &EvaluateArgs) -> Result<()> {
-    let (model, demos) = load(&args.model, &args.obs, args.color)?;
+    let (model, demos) = load(&args.model, &args.demos, args.color)?;
     let truth = read_truth_csv(&args.truth)?;
     let rows = predict_rows(&model, &demos)?;
     let pred: HashMap<(usize, usize), f64> = rows.iter().map(|r| ((r.demo, r.t), r.reward_mean)).collect();
@@ -120,7 +120,7 @@ pub fn run_evaluate(args: &EvaluateArgs) -> Result<()> {
                 i + 2,
                 t.t,
                 t.demo,
-                args.obs.display()
+                args.demos.display()
             );
         };
         per_demo[t.demo].0.push(*p);

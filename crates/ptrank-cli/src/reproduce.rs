@@ -68,9 +68,9 @@ pub struct StudyArgs {
 /// Arguments of `reproduce gridworld`.
 #[derive(Debug, Args)]
 pub struct GridworldArgs {
-    /// Who demonstrates.
-    #[arg(long, value_enum)]
-    pub demos: DemosArg,
+    /// Who demonstrates (`--demos` is an older name).
+    #[arg(long, value_enum, alias = "demos")]
+    pub demonstrator: DemosArg,
     /// Demonstrations per environment.
     #[arg(long)]
     pub demos_per_env: Option<usize>,
@@ -157,7 +157,7 @@ fn write_folder(out: &Path, fill: impl FnOnce(&Path) -> Result<()>) -> Result<()
 
 fn study_from(args: &StudyArgs, demonstrator: Option<Demonstrator>) -> Result<GridStudy> {
     let mut s: GridStudy = match &args.config {
-        Some(p) => crate::fit::read_toml(p)?,
+        Some(p) => crate::config_file::read_toml(p)?,
         None => GridStudy::default(),
     };
     if let Some(d) = demonstrator {
@@ -199,7 +199,7 @@ fn config_text(study: &GridStudy, seed: u64) -> Result<String> {
 }
 
 fn run_gridworld(args: &GridworldArgs) -> Result<()> {
-    let mut study = study_from(&args.study, Some(args.demos.into()))?;
+    let mut study = study_from(&args.study, Some(args.demonstrator.into()))?;
     if let Some(k) = args.demos_per_env {
         study.demos_per_env = k;
     }

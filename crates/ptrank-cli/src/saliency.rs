@@ -15,9 +15,9 @@ pub struct SaliencyArgs {
     /// Model folder of an image reward net (ml-ptr on images, ml-ptr-vae).
     #[arg(long)]
     pub model: PathBuf,
-    /// Frames: any demonstrations path.
-    #[arg(long)]
-    pub obs: PathBuf,
+    /// Frames: any demonstrations path `fit --demos` takes (`--obs` is an older name).
+    #[arg(long, alias = "obs")]
+    pub demos: PathBuf,
     /// Output folder (written atomically): `demo000/frame00000.png`, … — the frame in gray with
     /// |∂ reward / ∂ pixel| in red-to-yellow on top.
     #[arg(long)]
@@ -50,25 +50,25 @@ fn overlay(frame: &[f32], map: &[f32], side: usize, scale: u32) -> RgbImage {
 /// Runs `ptrank saliency`.
 pub fn run(args: &SaliencyArgs) -> Result<()> {
     let model = SavedModel::load(&args.model)?;
-    let SavedModel::Neural(net) = &model else {
+    let Some(net) = model.downcast_ref::<ptrank_learn::NeuralModel>() else {
         bail!(
             "{}: a `{}` model; saliency maps need an image reward net (ml-ptr on images, ml-ptr-vae)",
             args.model.display(),
             model.learner()
         );
     };
-    let demos = read_demonstrations(&args.obs, &ReadOptions { keep_color: args.color })?;
+    let demos = read_demonstrations(&args.demos, &ReadOptions { keep_color: args.color })?;
     if demos.obs_shape() != net.obs_shape() {
         bail!(
             "{}: frames have shape {:?} but the model was fitted on {:?}",
-            args.obs.display(),
+            args.demos.display(),
             demos.obs_shape(),
             net.obs_shape()
         );
     }
     let mut maps = Vec::new();
     for traj in demos.trajectories() {
-        maps.push(net.saliency(traj.obs()).map_err(|e| anyhow::anyhow!("{}: {e}", args.obs.display()))?);
+        maps.push(net.saliency(traj.obs()).map_err(|e| anyhow::anyhow!("{}: {e}", args.demos.display()))?);
     }
     let mut written = 0;
     write_dir_atomically(&args.out, |tmp| {

@@ -15,7 +15,7 @@ use ptrank_experiments::ultrasound::{SimulateConfig, report, simulate, write_dem
 use ptrank_learn::SavedModel;
 use ptrank_policy::bayes_opt::BayesOptConfig;
 
-use crate::fit::read_toml;
+use crate::config_file::read_toml;
 
 /// Simulators.
 #[derive(Debug, Subcommand)]

@@ -57,13 +57,13 @@ fn fit_predict_evaluate_round_trip() {
         assert!(model.join(f).is_file(), "{f} missing");
     }
     let csv = dir.path().join("rewards.csv");
-    let out = ptrank(&["predict", "--model", s(&model), "--obs", s(&demos), "--out", s(&csv)]);
+    let out = ptrank(&["predict", "--model", s(&model), "--demos", s(&demos), "--out", s(&csv)]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let text = std::fs::read_to_string(&csv).unwrap();
     assert_eq!(text.lines().next(), Some("demo,t,reward_mean,reward_std"));
     assert_eq!(text.lines().count(), 1 + 36);
     // stdout without --out gives the same table.
-    let out = ptrank(&["predict", "--model", s(&model), "--obs", s(&demos)]);
+    let out = ptrank(&["predict", "--model", s(&model), "--demos", s(&demos)]);
     assert_eq!(String::from_utf8_lossy(&out.stdout), text);
     // Truth = time index: later frames are better in these monotone demonstrations.
     let truth = dir.path().join("truth.csv");
@@ -74,7 +74,7 @@ fn fit_predict_evaluate_round_trip() {
         }
     }
     std::fs::write(&truth, t).unwrap();
-    let out = ptrank(&["evaluate", "--model", s(&model), "--obs", s(&demos), "--truth", s(&truth), "--json"]);
+    let out = ptrank(&["evaluate", "--model", s(&model), "--demos", s(&demos), "--truth", s(&truth), "--json"]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(v[0]["scope"], "pooled");
@@ -241,25 +241,25 @@ fn truncated_or_edited_model_files_are_refused() {
     let csv = dir.path().join("r.csv");
     // Truncated weights.
     std::fs::write(&weights, &original[..original.len() / 2]).unwrap();
-    let out = ptrank(&["predict", "--model", s(&model), "--obs", s(&demos), "--out", s(&csv)]);
+    let out = ptrank(&["predict", "--model", s(&model), "--demos", s(&demos), "--out", s(&csv)]);
     assert_refused(&out, "weights.safetensors", &csv);
     // One byte edited.
     let mut edited = original.clone();
     let last = edited.len() - 3;
     edited[last] ^= 0x40;
     std::fs::write(&weights, &edited).unwrap();
-    let out = ptrank(&["predict", "--model", s(&model), "--obs", s(&demos), "--out", s(&csv)]);
+    let out = ptrank(&["predict", "--model", s(&model), "--demos", s(&demos), "--out", s(&csv)]);
     assert_refused(&out, "checksum", &csv);
     // Unknown format version.
     std::fs::write(&weights, &original).unwrap();
     let manifest = model.join("model.json");
     let text = std::fs::read_to_string(&manifest).unwrap();
     std::fs::write(&manifest, text.replace("\"format_version\": 1", "\"format_version\": 99")).unwrap();
-    let out = ptrank(&["predict", "--model", s(&model), "--obs", s(&demos), "--out", s(&csv)]);
+    let out = ptrank(&["predict", "--model", s(&model), "--demos", s(&demos), "--out", s(&csv)]);
     assert_refused(&out, "version 99", &csv);
     // Broken JSON.
     std::fs::write(&manifest, &text[..text.len() / 2]).unwrap();
-    let out = ptrank(&["predict", "--model", s(&model), "--obs", s(&demos), "--out", s(&csv)]);
+    let out = ptrank(&["predict", "--model", s(&model), "--demos", s(&demos), "--out", s(&csv)]);
     assert_refused(&out, "model.json", &csv);
 }
 
@@ -281,7 +281,7 @@ fn observations_of_another_shape_are_refused() {
     let other = dir.path().join("other.csv");
     std::fs::write(&other, "a,b,c\n0,0,0\n1,1,1\n").unwrap();
     let csv = dir.path().join("r.csv");
-    let out = ptrank(&["predict", "--model", s(&model), "--obs", s(&other), "--out", s(&csv)]);
+    let out = ptrank(&["predict", "--model", s(&model), "--demos", s(&other), "--out", s(&csv)]);
     assert_refused(&out, "other.csv", &csv);
 }
 
@@ -289,13 +289,44 @@ fn observations_of_another_shape_are_refused() {
 fn demo_runs_and_writes_its_figure() {
     let dir = tempfile::tempdir().unwrap();
     let out_dir = dir.path().join("demo");
-    let out = ptrank(&["demo", "--size", "6", "--demos", "3", "--out", s(&out_dir)]);
+    let out = ptrank(&["demo", "--size", "6", "--count", "3", "--out", s(&out_dir)]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(stdout.contains("GP-PTR"), "{stdout}");
+    // `  GP-PTR … all 36 cells: τ / ρ   visited N cells: τ / ρ`
+    let line = stdout
+        .lines()
+        .find(|l| l.trim_start().starts_with("GP-PTR "))
+        .unwrap_or_else(|| panic!("no GP-PTR agreement line in\n{stdout}"));
+    let (_, rest) = line.split_once("all 36 cells:").unwrap_or_else(|| panic!("{line}"));
+    let tokens: Vec<&str> = rest.split_whitespace().collect();
+    assert!(tokens.len() == 9 && tokens[3] == "visited", "{line}");
+    let num = |t: &str| t.parse::<f64>().unwrap_or_else(|_| panic!("`{t}` is not a number in `{line}`"));
+    let (tau, rho, visited_tau) = (num(tokens[0]), num(tokens[2]), num(tokens[6]));
+    // The reward learned from frame order alone ranks the visited cells like the true reward
+    // does (9 frames here, so far from them the GP falls back to its prior: τ is only positive).
+    assert!(visited_tau > 0.5, "GP-PTR on the visited cells: τ {visited_tau}\n{stdout}");
+    assert!(tau > 0.0 && rho > 0.0, "GP-PTR against the true reward: τ {tau}, ρ {rho}\n{stdout}");
+    // cells.csv holds the rewards those numbers come from.
+    let cells = std::fs::read_to_string(out_dir.join("cells.csv")).unwrap();
+    let mut lines = cells.lines();
+    assert_eq!(lines.next(), Some("x,y,true_reward,reward_mean,reward_std"));
+    let (truth, mean): (Vec<f64>, Vec<f64>) = lines
+        .map(|l| {
+            let f: Vec<f64> = l.split(',').map(|v| v.parse().unwrap()).collect();
+            assert!(f.len() == 5 && f.iter().all(|v| v.is_finite()) && f[4] >= 0.0, "{l}");
+            (f[2], f[3])
+        })
+        .unzip();
+    assert_eq!(truth.len(), 36);
+    let from_file = ptrank_core::metrics::kendall_tau_b(&mean, &truth).unwrap();
+    assert_eq!(format!("{from_file:.3}"), tokens[0], "τ from cells.csv vs printed in `{line}`");
+    // The figure is a PNG; the demonstrations and model were written.
+    let png = std::fs::read(out_dir.join("demo.png")).unwrap();
+    assert!(png.starts_with(&[0x89, b'P', b'N', b'G', 0x0D, 0x0A, 0x1A, 0x0A]), "{:?}", &png[..png.len().min(8)]);
     let img = image::open(out_dir.join("demo.png")).unwrap();
-    assert!(img.width() > 400);
+    assert!(img.width() > 400, "{} × {}", img.width(), img.height());
     assert!(out_dir.join("model").join("model.json").is_file());
+    assert!(out_dir.join("demos.npz").is_file());
 }
 
 #[test]
@@ -318,7 +349,7 @@ fn inducing_points_on_request_and_automatically_above_the_dense_limit() {
     ]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert!(String::from_utf8_lossy(&out.stdout).contains("inducing points: 8"));
-    let a = ptrank(&["predict", "--model", s(&model), "--obs", s(&demos)]);
+    let a = ptrank(&["predict", "--model", s(&model), "--demos", s(&demos)]);
     assert!(a.status.success(), "{}", String::from_utf8_lossy(&a.stderr));
     assert_eq!(String::from_utf8_lossy(&a.stdout).lines().count(), 1 + 36);
     // 2100 distinct frames: the fit switches to inducing points and says so.

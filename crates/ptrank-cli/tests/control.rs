@@ -92,14 +92,50 @@ fn quick_control_study_writes_every_output() {
     let out = dir.path().join("control");
     let stdout =
         ok(&ptrank(&["reproduce", "control", "--env", "pendulum", "--quick", "--seeds", "1", "--out", s(&out)]));
-    assert!(stdout.contains("| GAIL |") && stdout.contains("-189.2"), "{stdout}");
     for f in
         ["summary.md", "results.csv", "curves.csv", "curves.png", "config.toml", "demos.npz", "demos-imitation.npz"]
     {
         assert!(out.join(f).is_file(), "{f}");
     }
+    // One row for the expert and one per method at seed 0, with finite returns.
     let results = std::fs::read_to_string(out.join("results.csv")).unwrap();
-    assert_eq!(results.lines().count(), 1 + 1 + 3, "{results}");
+    let mut lines = results.lines();
+    assert_eq!(lines.next(), Some("method,seed,mean_return,std_return,seconds"));
+    let rows: Vec<(String, usize, f64, f64)> = lines
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            assert_eq!(f.len(), 5, "{l}");
+            (f[0].to_string(), f[1].parse().unwrap(), f[2].parse().unwrap(), f[3].parse().unwrap())
+        })
+        .collect();
+    let labels: Vec<(&str, usize)> = rows.iter().map(|r| (r.0.as_str(), r.1)).collect();
+    assert_eq!(labels, [("Expert (PPO)", 0), ("ML-PTR (PPO)", 0), ("GAIL", 0), ("AIRL", 0)], "{results}");
+    for (label, _, mean, std) in &rows {
+        assert!(mean.is_finite() && std.is_finite() && *std >= 0.0, "{label}: {mean} ± {std}");
+    }
+    // Four different policies tested from the same start states: four different returns (a
+    // pendulum's returns are continuous, so equal ones would mean one policy was tested twice).
+    for (i, x) in rows.iter().enumerate() {
+        for y in &rows[i + 1..] {
+            assert_ne!(x.2, y.2, "{} and {} return the same:\n{results}", x.0, y.0);
+        }
+    }
+    // stdout is summary.md, whose rows are these returns (one seed: best = mean, std 0).
+    let summary = std::fs::read_to_string(out.join("summary.md")).unwrap();
+    assert!(stdout.starts_with(&summary), "stdout:\n{stdout}\nsummary.md:\n{summary}");
+    for (label, _, mean, std) in &rows {
+        let row = if label == "Expert (PPO)" {
+            format!("| {label} | {mean:.1} ± {std:.1} | (one expert) |")
+        } else {
+            format!("| {label} | {mean:.1} ± {std:.1} (seed 0) | {mean:.1} ± 0.0 |")
+        };
+        assert!(summary.contains(&row), "`{row}` missing:\n{summary}");
+    }
+    // Every run logged a training curve.
+    let curves = std::fs::read_to_string(out.join("curves.csv")).unwrap();
+    for (label, ..) in &rows {
+        assert!(curves.lines().any(|l| l.starts_with(&format!("{label},0,"))), "no curve for {label}:\n{curves}");
+    }
     // Its config reruns it; a config for another task is refused.
     let again = dir.path().join("again");
     ok(&ptrank(&[

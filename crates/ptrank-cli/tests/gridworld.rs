@@ -18,23 +18,63 @@ fn smoke_config(dir: &Path) -> std::path::PathBuf {
     p
 }
 
+/// The rows of a `results.csv` (`env,method,trial,return`), in file order.
+fn result_rows(path: &Path) -> Vec<(usize, String, usize, f64)> {
+    let text = std::fs::read_to_string(path).unwrap();
+    let mut lines = text.lines();
+    assert_eq!(lines.next(), Some("env,method,trial,return"), "{}", path.display());
+    lines
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            assert_eq!(f.len(), 4, "{l}");
+            (f[0].parse().unwrap(), f[1].to_string(), f[2].parse().unwrap(), f[3].parse().unwrap())
+        })
+        .collect()
+}
+
+/// Mean and population std, summed in the order given (as the summary does).
+fn mean_std(v: &[f64]) -> (f64, f64) {
+    let n = v.len() as f64;
+    let m = v.iter().sum::<f64>() / n;
+    (m, (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / n).sqrt())
+}
+
+const METHODS: [&str; 7] = ["gp-ptr", "gp-me-irl", "gp-ltr", "t-rex", "d-rex", "oracle", "random"];
+
 #[test]
 fn reproduce_gridworld_smoke_writes_a_well_formed_summary_and_shards_merge() {
     let dir = tempfile::tempdir().unwrap();
     let cfg = smoke_config(dir.path());
     let full = dir.path().join("full");
-    ok(&ptrank(&["reproduce", "gridworld", "--demos", "exploratory", "--config", s(&cfg), "--out", s(&full)]));
-    let results = std::fs::read_to_string(full.join("results.csv")).unwrap();
-    let mut lines = results.lines();
-    assert_eq!(lines.next(), Some("env,method,trial,return"));
-    assert_eq!(lines.count(), 3 * 5 * 7);
-    let summary = std::fs::read_to_string(full.join("summary.md")).unwrap();
-    for m in ["gp-ptr", "gp-me-irl", "gp-ltr", "t-rex", "d-rex", "oracle", "random"] {
-        assert!(summary.contains(&format!("| {m} | ")), "{m} missing from\n{summary}");
+    ok(&ptrank(&["reproduce", "gridworld", "--demonstrator", "exploratory", "--config", s(&cfg), "--out", s(&full)]));
+    // One finite return per environment × method × trial.
+    let rows = result_rows(&full.join("results.csv"));
+    let mut keys: Vec<(usize, &str, usize)> = rows.iter().map(|r| (r.0, r.1.as_str(), r.2)).collect();
+    keys.sort_unstable();
+    let mut expected: Vec<(usize, &str, usize)> =
+        (0..3).flat_map(|e| METHODS.iter().flat_map(move |&m| (0..5).map(move |t| (e, m, t)))).collect();
+    expected.sort_unstable();
+    assert_eq!(keys, expected);
+    assert!(rows.iter().all(|r| r.3.is_finite()), "{rows:?}");
+    // The oracle plans on the true reward with the evaluation's horizon: no method beats it from
+    // the same start, and random moves fall well short of it.
+    let ret = |e: usize, m: &str, t: usize| rows.iter().find(|r| (r.0, r.1.as_str(), r.2) == (e, m, t)).unwrap().3;
+    for (e, m, t, r) in rows.iter().map(|r| (r.0, r.1.as_str(), r.2, r.3)) {
+        let o = ret(e, "oracle", t);
+        assert!(r <= o + 1e-9, "env {e} trial {t}: {m} returns {r}, the oracle {o}");
     }
-    assert!(summary.contains("7.42 ± 4.82"), "the paper's numbers sit beside ours");
+    let of = |m: &str| rows.iter().filter(|r| r.1 == m).map(|r| r.3).collect::<Vec<f64>>();
+    let (oracle, random) = (mean_std(&of("oracle")).0, mean_std(&of("random")).0);
+    assert!(oracle > random + 1.0, "oracle {oracle:.2} vs random {random:.2}");
+    // summary.md: each method's mean ± std over its 15 returns and its normalised return.
+    let summary = std::fs::read_to_string(full.join("summary.md")).unwrap();
+    for m in METHODS {
+        let (mean, std) = mean_std(&of(m));
+        let row = format!("| {m} | {mean:.2} ± {std:.2} | {:.2} |", (mean - random) / (oracle - random));
+        assert!(summary.contains(&row), "`{row}` missing from\n{summary}");
+    }
     assert!(full.join("reward_maps_env0.png").is_file() && full.join("config.toml").is_file());
-    // Two shards merged give the same results as one run.
+    // Two shards merged give the same results, and the same summary, as one run.
     let (a, b, merged) = (dir.path().join("a"), dir.path().join("b"), dir.path().join("merged"));
     for (shard, out) in [("0/2", &a), ("1/2", &b)] {
         ok(&ptrank(&[
@@ -50,7 +90,7 @@ fn reproduce_gridworld_smoke_writes_a_well_formed_summary_and_shards_merge() {
             s(out),
         ]));
     }
-    ok(&ptrank(&["reproduce", "merge", s(&a), s(&b), "--out", s(&merged)]));
+    let text = ok(&ptrank(&["reproduce", "merge", s(&a), s(&b), "--out", s(&merged)]));
     let sorted = |p: &Path| {
         let text = std::fs::read_to_string(p).unwrap();
         let mut v: Vec<String> = text.lines().skip(1).map(String::from).collect();
@@ -58,6 +98,14 @@ fn reproduce_gridworld_smoke_writes_a_well_formed_summary_and_shards_merge() {
         v
     };
     assert_eq!(sorted(&merged.join("results.csv")), sorted(&full.join("results.csv")));
+    // Everything below the header line (which names the shards) agrees.
+    let merged_summary = std::fs::read_to_string(merged.join("summary.md")).unwrap();
+    assert_eq!(
+        merged_summary.lines().skip(1).collect::<Vec<_>>(),
+        summary.lines().skip(1).collect::<Vec<_>>(),
+        "merged:\n{merged_summary}\none run:\n{summary}"
+    );
+    assert!(text.starts_with(&merged_summary), "stdout:\n{text}");
     // Merging a shard twice is refused.
     let out = ptrank(&["reproduce", "merge", s(&a), s(&a), "--out", s(&dir.path().join("twice"))]);
     assert!(!out.status.success());
@@ -91,8 +139,47 @@ fn sweep_by_count_writes_table_and_figure() {
         "--out",
         s(&out),
     ]));
-    assert!(text.contains("| demonstrations |"), "{text}");
     assert!(out.join("sweep.png").is_file() && out.join("sweep.csv").is_file());
+    // sweep.csv: one finite mean return per environment × point × method, x the count.
+    let csv = std::fs::read_to_string(out.join("sweep.csv")).unwrap();
+    let mut lines = csv.lines();
+    assert_eq!(lines.next(), Some("env,point,x,method,return"));
+    let rows: Vec<(usize, usize, f64, String, f64)> = lines
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            assert_eq!(f.len(), 5, "{l}");
+            (
+                f[0].parse().unwrap(),
+                f[1].parse().unwrap(),
+                f[2].parse().unwrap(),
+                f[3].to_string(),
+                f[4].parse().unwrap(),
+            )
+        })
+        .collect();
+    let mut keys: Vec<(usize, usize, &str)> = rows.iter().map(|r| (r.0, r.1, r.3.as_str())).collect();
+    keys.sort_unstable();
+    let mut expected: Vec<(usize, usize, &str)> =
+        (0..2).flat_map(|e| (0..2).flat_map(move |p| METHODS.iter().map(move |&m| (e, p, m)))).collect();
+    expected.sort_unstable();
+    assert_eq!(keys, expected, "{csv}");
+    for (e, p, x, m, r) in &rows {
+        assert!(*x == [2.0, 4.0][*p] && r.is_finite(), "env {e} point {p} {m}: x {x}, return {r}");
+    }
+    // The oracle is never beaten on average over the same starts, and does not depend on the
+    // demonstrations: the same return at both counts.
+    let ret = |e: usize, p: usize, m: &str| rows.iter().find(|r| (r.0, r.1, r.3.as_str()) == (e, p, m)).unwrap().4;
+    for (e, p, _, m, r) in &rows {
+        let o = ret(*e, *p, "oracle");
+        assert!(*r <= o + 1e-9, "env {e} point {p}: {m} returns {r}, the oracle {o}");
+    }
+    for e in 0..2 {
+        assert_eq!(ret(e, 0, "oracle"), ret(e, 1, "oracle"), "env {e}");
+    }
+    // The printed table has a row per count.
+    for x in ["| 2.0 |", "| 4.0 |"] {
+        assert!(text.lines().any(|l| l.starts_with(x)), "no `{x}` row in\n{text}");
+    }
 }
 
 #[test]
@@ -109,8 +196,8 @@ fn every_baseline_fits_saves_and_reloads_with_identical_predictions() {
         let mut args = vec!["fit", "--demos", s(&demos), "--learner", learner, "--out", s(&model)];
         args.extend_from_slice(grid);
         ok(&ptrank(&args));
-        let first = ok(&ptrank(&["predict", "--model", s(&model), "--obs", s(&demos)]));
-        let again = ok(&ptrank(&["predict", "--model", s(&model), "--obs", s(&demos)]));
+        let first = ok(&ptrank(&["predict", "--model", s(&model), "--demos", s(&demos)]));
+        let again = ok(&ptrank(&["predict", "--model", s(&model), "--demos", s(&demos)]));
         assert_eq!(first, again);
         assert_eq!(first.lines().count(), 1 + 10, "{learner}: {first}");
         let manifest = std::fs::read_to_string(model.join("model.json")).unwrap();

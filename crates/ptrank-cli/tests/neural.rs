@@ -59,13 +59,13 @@ fn ml_ptr_on_images_fits_predicts_evaluates_and_draws_saliency() {
     let mut args = vec!["fit", "--demos", s(&demos), "--learner", "ml-ptr", "--epochs", "4", "--out", s(&model)];
     args.extend(SMALL);
     ok(&ptrank(&args));
-    let stdout = ok(&ptrank(&["evaluate", "--model", s(&model), "--obs", s(&demos), "--truth", s(&truth)]));
+    let stdout = ok(&ptrank(&["evaluate", "--model", s(&model), "--demos", s(&demos), "--truth", s(&truth)]));
     assert!(pooled_spearman(&stdout) > 0.9, "{stdout}");
     let csv = dir.path().join("r.csv");
-    ok(&ptrank(&["predict", "--model", s(&model), "--obs", s(&demos), "--out", s(&csv)]));
+    ok(&ptrank(&["predict", "--model", s(&model), "--demos", s(&demos), "--out", s(&csv)]));
     assert_eq!(std::fs::read_to_string(&csv).unwrap().lines().count(), 1 + 60);
     let sal = dir.path().join("saliency");
-    ok(&ptrank(&["saliency", "--model", s(&model), "--obs", s(&demos), "--out", s(&sal)]));
+    ok(&ptrank(&["saliency", "--model", s(&model), "--demos", s(&demos), "--out", s(&sal)]));
     let img = image::open(sal.join("demo002").join("frame00023.png")).unwrap();
     assert_eq!((img.width(), img.height()), (64, 64));
 }
@@ -137,21 +137,21 @@ fn vae_encoder_serves_the_latent_learners() {
     let out = ptrank(&["predict", "--model", s(&vae), "--obs", s(&demos)]);
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("no reward"));
-    for learner in ["gp-ptr-vae", "servo-vae", "ltr-vae", "trex-vae"] {
+    for learner in ["gp-ptr-vae", "servo-vae", "ltr-vae", "t-rex-vae"] {
         let model = dir.path().join(learner);
         let mut args =
             vec!["fit", "--demos", s(&demos), "--learner", learner, "--encoder", s(&vae), "--out", s(&model)];
         if learner == "gp-ptr-vae" {
             args.extend(["--pairs", "300"]);
         }
-        if learner == "trex-vae" {
+        if learner == "t-rex-vae" {
             args.extend(["--config", "TREX"]);
         }
         let cfg = dir.path().join("trex.toml");
         std::fs::write(&cfg, "[trex]\nepochs = 20\npairs = 200\n").unwrap();
         let args: Vec<&str> = args.iter().map(|a| if *a == "TREX" { s(&cfg) } else { a }).collect();
         ok(&ptrank(&args));
-        let stdout = ok(&ptrank(&["evaluate", "--model", s(&model), "--obs", s(&demos), "--truth", s(&truth)]));
+        let stdout = ok(&ptrank(&["evaluate", "--model", s(&model), "--demos", s(&demos), "--truth", s(&truth)]));
         let rho = pooled_spearman(&stdout);
         assert!(rho.is_finite(), "{learner}: {stdout}");
         if learner == "gp-ptr-vae" {
@@ -179,7 +179,20 @@ fn neural_bad_inputs_are_refused_in_one_line() {
     refused(&["fit", "--demos", d, "--learner", "ml-ptr", "--resume", "--out", o], "--resume needs --checkpoint");
     refused(&["fit", "--demos", d, "--learner", "ml-ptr", "--image-size", "30", "--out", o], "multiple of 16");
     refused(&["fit", "--demos", d, "--learner", "ml-ptr", "--device", "tpu", "--out", o], "unknown device");
-    refused(&["fit", "--demos", d, "--learner", "gp-ptr", "--epochs", "3", "--out", o], "neural learners");
+    refused(
+        &["fit", "--demos", d, "--learner", "gp-ptr", "--epochs", "3", "--out", o],
+        "--epochs does not apply to gp-ptr",
+    );
+    // Flags a learner would ignore are refused, naming the flag and the learner (old names too).
+    refused(
+        &["fit", "--demos", d, "--learner", "ltr-vae", "--pairs", "9", "--out", o],
+        "--pairs does not apply to gp-ltr-vae",
+    );
+    refused(&["fit", "--demos", d, "--learner", "ml-ptr", "--color", "--out", o], "--color does not apply to ml-ptr");
+    refused(
+        &["fit", "--demos", d, "--learner", "gp-ptr", "--batch", "8", "--out", o],
+        "--batch applies to the inducing",
+    );
     refused(&["fit", "--demos", d, "--learner", "servo-vae", "--encoder", d, "--out", o], "blob.npz");
     let ckpt = dir.path().join("missing-ckpt");
     refused(
@@ -228,5 +241,5 @@ fn ctrl_c_stops_cleanly_with_a_usable_checkpoint_and_model() {
     assert!(ckpt.join("state.json").is_file() && ckpt.join("net.bpk").is_file());
     let json = std::fs::read_to_string(model.join("model.json")).unwrap();
     assert!(json.contains("\"stopped_early\": true"), "{json}");
-    ok(&ptrank(&["predict", "--model", s(&model), "--obs", s(&demos)]));
+    ok(&ptrank(&["predict", "--model", s(&model), "--demos", s(&demos)]));
 }

@@ -6,15 +6,52 @@
 //! Here for the grid world (the MDP the rollouts need): the clone is a small network from the
 //! state `[x, y]` to the four moves, trained by cross-entropy on the demonstrations' moves.
 
+use std::path::Path;
+
 use ndarray::Array2;
 use ptrank_core::{Demonstrations, Error, Result, RewardLearner, Trajectory};
 use ptrank_envs::{Cell, GridAction, GridWorld};
 use rand::{Rng, RngExt};
 use serde::{Deserialize, Serialize};
 
+use crate::catalogue::{
+    FitData, Fitted, LearnerEntry, Overrides, Resolve, Run, SavedModel, Setting, fit_plain, resolve_toml,
+};
 use crate::grid::{grid_paths, move_between};
 use crate::mlp::{Mlp, MlpAdam};
-use crate::trex::{Standardizer, Trex, TrexConfig};
+use crate::model_file::{ArrayStore, Manifest};
+use crate::trex::{SavedTrex, Standardizer, Trex, TrexConfig, trex_from_files};
+
+/// Learner name of D-REX model folders (a T-REX network trained on D-REX's rollouts).
+pub const LEARNER: &str = "d-rex";
+
+/// D-REX's row of the catalogue.
+pub const ENTRY: LearnerEntry = LearnerEntry {
+    name: LEARNER,
+    aliases: &[],
+    about: "Baseline: D-REX, noise-injected behaviour-cloning rollouts in the grid world (see --grid-size)",
+    settings: &[Setting::GridSize],
+    resolve: resolve_toml::<DrexConfig>,
+    fit: fit_entry,
+    load: load_entry,
+};
+
+impl Resolve for DrexConfig {
+    fn apply(&mut self, o: &Overrides, _: &FitData<'_>) -> Result<()> {
+        if let Some(g) = o.grid_size {
+            self.grid_size = g;
+        }
+        self.validate()
+    }
+}
+
+fn fit_entry(text: Option<&str>, o: &Overrides, data: &FitData<'_>, seed: u64, _: &mut Run<'_>) -> Result<Fitted> {
+    fit_plain::<DrexConfig, _>(LEARNER, text, o, data, seed, |model, config, _| SavedTrex::new(LEARNER, model, config))
+}
+
+fn load_entry(m: &Manifest, store: ArrayStore, dir: &Path) -> Result<SavedModel> {
+    Ok(SavedTrex { model: trex_from_files(m, store, dir)?, learner: LEARNER, config: m.config.clone() }.into())
+}
 
 /// D-REX settings. The noise schedule is the paper's, ε ∈ {1.0, 0.75, 0.5, 0.25, 0.02}; five
 /// rollouts per level, each as long as the longest demonstration, from the demonstrations'

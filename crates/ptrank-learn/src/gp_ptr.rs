@@ -2,11 +2,12 @@
 //! probabilistic model" and "Reward inference using temporal observation ranking").
 
 use std::path::Path;
+use std::time::Instant;
 
 use ndarray::{Array1, ArrayView2};
 use ptrank_core::{
     Comparisons, Demonstrations, Error, Observer, PairSampler, Result, RewardLearner, RewardModel, Silent,
-    UncertainReward,
+    UncertainReward, rng_from_seed,
 };
 use ptrank_gp::ptr::{
     AdviConfig, Family, PtrPosterior, PtrPredictor, PtrPriors, PtrProblem, RewardCov, SparseConfig, SparsePosterior,
@@ -15,11 +16,33 @@ use ptrank_gp::ptr::{
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
+use crate::catalogue::{
+    FitData, Fitted, LearnedModel, LearnerEntry, Overrides, Resolve, Run, SavedModel, Setting, refuse_unused, resolve,
+    resolve_toml, to_toml,
+};
 use crate::encoder::{Encoder, IdentityEncoder};
 use crate::model_file::{ArrayStore, Manifest, manifest};
 
 /// Learner name in model files and on the command line.
 pub const LEARNER: &str = "gp-ptr";
+
+/// GP-PTR's row of the catalogue.
+pub const ENTRY: LearnerEntry = LearnerEntry {
+    name: LEARNER,
+    aliases: &[],
+    about: "Probabilistic temporal ranking with a Gaussian-process reward, fitted by ADVI",
+    settings: &[
+        Setting::Pairs,
+        Setting::Comparisons,
+        Setting::MaxIterations,
+        Setting::Inducing,
+        Setting::Batch,
+        Setting::Color,
+    ],
+    resolve: resolve_toml::<GpPtrConfig>,
+    fit: fit_entry,
+    load: load_entry,
+};
 
 /// Above this many unique states dense GP-PTR costs O(N³) per step and O(N²) memory
 /// (`docs/PERFORMANCE.md`: 0.29 s and 215 MiB per step at 2000); [`Inference::Auto`] switches to
@@ -181,6 +204,111 @@ impl RewardLearner for GpPtrConfig {
     fn fit(&self, demos: &Demonstrations, rng: &mut dyn Rng) -> Result<GpPtr> {
         self.fit_observed(demos, rng, &mut Silent)
     }
+}
+
+impl GpPtrConfig {
+    /// Whether a fit on `demos` uses inducing points.
+    pub fn uses_inducing(&self, demos: &Demonstrations) -> Result<bool> {
+        Ok(match self.inference {
+            Inference::Dense => false,
+            Inference::Inducing => true,
+            Inference::Auto => {
+                let states = IdentityEncoder.encode(demos.stacked_obs().view())?;
+                ptrank_gp::ptr::merge_duplicates(states.view()).0.len() > DENSE_STATE_LIMIT
+            }
+        })
+    }
+}
+
+impl Resolve for GpPtrConfig {
+    /// `--inducing` switches to inducing points; `--max-iterations` sets the chosen mode's cap;
+    /// `--batch` and `[sparse]` apply to inducing points only, `[advi]` to the dense fit only.
+    fn apply(&mut self, o: &Overrides, data: &FitData<'_>) -> Result<()> {
+        if let Some(p) = o.pairs {
+            if p == 0 {
+                return Err(Error::InvalidConfig("--pairs must be at least 1".into()));
+            }
+            self.pairs.pairs = Some(p);
+        }
+        if let Some(m) = o.inducing {
+            self.inference = Inference::Inducing;
+            self.sparse.inducing = m;
+        }
+        let inducing = self.uses_inducing(data.demos)?;
+        if inducing {
+            let why = match self.inference {
+                Inference::Auto => format!(
+                    "inference = \"auto\" chose inducing points (over {DENSE_STATE_LIMIT} unique states), which read [sparse]; set inference = \"dense\" to use them"
+                ),
+                _ => "inducing points read [sparse]".into(),
+            };
+            refuse_unused(&self.advi, &AdviConfig::default(), "advi", &why)?;
+            if let Some(b) = o.batch {
+                self.sparse.batch = b;
+            }
+            if let Some(it) = o.max_iterations {
+                self.sparse.max_iterations = it;
+            }
+        } else {
+            let why = "this fit is dense (set inference = \"inducing\" or --inducing M to use them)";
+            refuse_unused(&self.sparse, &SparseConfig::default(), "sparse", why)?;
+            if o.batch.is_some() {
+                return Err(Error::InvalidConfig(format!(
+                    "--batch applies to the inducing-point fit, and this fit is dense (at most {DENSE_STATE_LIMIT} unique states): add --inducing M, or drop --batch"
+                )));
+            }
+            if let Some(it) = o.max_iterations {
+                self.advi.max_iterations = it;
+            }
+        }
+        self.validate()
+    }
+}
+
+fn fit_entry(text: Option<&str>, o: &Overrides, data: &FitData<'_>, seed: u64, run: &mut Run<'_>) -> Result<Fitted> {
+    let config: GpPtrConfig = resolve(text, o, data)?;
+    let demos = data.demos;
+    let mut rng = rng_from_seed(seed);
+    let start = Instant::now();
+    let comparisons = match data.comparisons {
+        Some(c) => c.clone(),
+        None => config.pairs.sample(demos, &mut rng)?,
+    };
+    let mut silent = Silent;
+    let model = config.fit_comparisons(demos, &comparisons, &mut rng, run.observer(&mut silent))?;
+    let r = model.report().clone();
+    let mut notes = Vec::new();
+    match (config.inference, r.inducing_points) {
+        (Inference::Auto, Some(m)) => notes.push(format!(
+            "note: {} unique states > {DENSE_STATE_LIMIT}: fitted with {m} inducing points (--inducing M to choose, or inference = \"dense\" in the config)",
+            r.unique_states
+        )),
+        (Inference::Dense, None) if r.unique_states > DENSE_STATE_LIMIT => notes.push(format!(
+            "note: dense GP-PTR on {} unique states costs O(N³) per step and O(N²) memory; --inducing M is linear",
+            r.unique_states
+        )),
+        _ => {}
+    }
+    let mut summary = vec![format!(
+        "fitted gp-ptr on {} demonstrations: {} frames, {} unique states, {} comparisons; {} iterations ({}), ELBO {:.3}, length scale {:.3}, {:.2}s",
+        demos.len(),
+        r.frames,
+        r.unique_states,
+        r.comparisons,
+        r.iterations,
+        if r.converged { "converged" } else { "iteration cap" },
+        r.final_elbo,
+        r.lengthscale,
+        start.elapsed().as_secs_f64()
+    )];
+    if let Some(m) = r.inducing_points {
+        summary.push(format!("inducing points: {m}, {} comparisons per step", config.sparse.batch));
+    }
+    Ok(Fitted { config_toml: to_toml(&config)?, model: model.into(), summary, notes, stopped_early: false })
+}
+
+fn load_entry(m: &Manifest, store: ArrayStore, dir: &Path) -> Result<SavedModel> {
+    GpPtr::from_files(m, store, dir).map(SavedModel::from)
 }
 
 impl GpPtr {
@@ -359,6 +487,20 @@ fn strip_encoder(fit: &serde_json::Value) -> serde_json::Value {
 impl RewardModel for GpPtr {
     fn reward_batch(&self, x: ArrayView2<'_, f32>) -> Result<Array1<f64>> {
         Ok(self.reward_moments(x)?.0)
+    }
+}
+
+impl LearnedModel for GpPtr {
+    fn learner(&self) -> &'static str {
+        LEARNER
+    }
+
+    fn obs_shape(&self) -> &[usize] {
+        &self.obs_shape
+    }
+
+    fn to_files(&self, seed: Option<u64>) -> Result<(Manifest, ArrayStore)> {
+        GpPtr::to_files(self, seed)
     }
 }
 

@@ -13,25 +13,29 @@
 use std::path::Path;
 
 use ndarray::{Array1, Array2, ArrayView2, Axis, Ix2};
-use ptrank_core::{Demonstrations, Error, Result, RewardModel, Trajectory, UncertainReward};
+use ptrank_core::{Demonstrations, Error, Result, RewardModel, Trajectory, UncertainReward, rng_from_seed};
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::baseline_files::{T_REX, gp_ltr_from_files, gp_ltr_to_files, trex_from_files, trex_to_files};
+use crate::catalogue::{
+    FitData, Fitted, LearnedModel, LearnerEntry, Overrides, Run, SavedModel, Setting, refuse_unused, to_toml,
+};
 use crate::encoder::Encoder;
+use crate::ltr::{gp_ltr_from_files, gp_ltr_to_files};
 use crate::maxent_sampled::{DeepMeSampledConfig, GpMeSampledConfig, SampledMaxEnt};
-use crate::model_file::{ArrayStore, MANIFEST, Manifest, WEIGHTS, manifest};
-use crate::neural::{NeuralRun, VaeConfig, VaeEncoder, encoder_from_store, insert_net};
+use crate::model_file::{ArrayStore, MANIFEST, Manifest, WEIGHTS, manifest, to_json};
+use crate::neural::{VaeConfig, VaeEncoder, apply_training, check_run, encoder_from_store, insert_net};
+use crate::trex::{trex_from_files, trex_to_files};
 use crate::{GpLtr, GpLtrConfig, GpPtr, GpPtrConfig, RewardLearner, Trex, TrexConfig, gp_ptr};
 use ptrank_nn::ConvVaeConfig;
 use ptrank_nn::params;
 
 /// Learner name of GP-PTR-VAE* model folders.
 pub const GP_PTR_VAE: &str = "gp-ptr-vae";
-/// Learner name of LTR-VAE* model folders.
-pub const LTR_VAE: &str = "ltr-vae";
-/// Learner name of T-REX-VAE* model folders.
-pub const TREX_VAE: &str = "trex-vae";
+/// Learner name of GP-LTR-VAE* model folders (`ltr-vae` before).
+pub const GP_LTR_VAE: &str = "gp-ltr-vae";
+/// Learner name of T-REX-VAE* model folders (`trex-vae` before).
+pub const T_REX_VAE: &str = "t-rex-vae";
 /// Learner name of Servo-VAE* model folders.
 pub const SERVO_VAE: &str = "servo-vae";
 /// Learner name of GP-ME-VAE* model folders.
@@ -58,16 +62,176 @@ pub enum LatentKind {
 
 impl LatentKind {
     /// The model-folder learner name.
-    pub fn learner(self) -> &'static str {
+    pub const fn learner(self) -> &'static str {
         match self {
             LatentKind::GpPtr => GP_PTR_VAE,
-            LatentKind::Ltr => LTR_VAE,
-            LatentKind::Trex => TREX_VAE,
+            LatentKind::Ltr => GP_LTR_VAE,
+            LatentKind::Trex => T_REX_VAE,
             LatentKind::Servo => SERVO_VAE,
             LatentKind::GpMe => GP_ME_VAE,
             LatentKind::DeepMe => DEEP_ME_VAE,
         }
     }
+}
+
+/// The settings of the VAE trained first (refused with `--encoder`).
+const VAE_TRAINING: [Setting; 7] = [
+    Setting::Batch,
+    Setting::Epochs,
+    Setting::LearningRate,
+    Setting::ImageSize,
+    Setting::Checkpoint,
+    Setting::Resume,
+    Setting::Device,
+];
+
+/// The VAE* rows of the catalogue: a name, the reward kind, what `--help` says, older names,
+/// and the settings beside the VAE's.
+macro_rules! latent_entry {
+    ($entry:ident, $kind:expr, $about:literal, [$($alias:literal),*], [$($extra:expr),*]) => {
+        #[doc = concat!("The catalogue row of ", $about)]
+        pub const $entry: LearnerEntry = {
+            fn resolve(text: Option<&str>, o: &Overrides, data: &FitData<'_>) -> Result<String> {
+                to_toml(&resolve_latent($kind, text, o, data)?)
+            }
+            fn fit(text: Option<&str>, o: &Overrides, data: &FitData<'_>, seed: u64, run: &mut Run<'_>) -> Result<Fitted> {
+                fit_latent($kind, text, o, data, seed, run)
+            }
+            fn load(m: &Manifest, store: ArrayStore, dir: &Path) -> Result<SavedModel> {
+                LatentModel::from_files($kind, m, store, dir).map(SavedModel::from)
+            }
+            LearnerEntry {
+                name: $kind.learner(),
+                aliases: &[$($alias),*],
+                about: $about,
+                settings: &[
+                    Setting::Encoder,
+                    VAE_TRAINING[0],
+                    VAE_TRAINING[1],
+                    VAE_TRAINING[2],
+                    VAE_TRAINING[3],
+                    VAE_TRAINING[4],
+                    VAE_TRAINING[5],
+                    VAE_TRAINING[6],
+                    $($extra),*
+                ],
+                resolve,
+                fit,
+                load,
+            }
+        };
+    };
+}
+
+latent_entry!(
+    GP_PTR_VAE_ENTRY,
+    LatentKind::GpPtr,
+    "GP-PTR on a pretrained VAE's latent mean (GP-PTR-VAE*)",
+    [],
+    [Setting::Pairs]
+);
+latent_entry!(GP_LTR_VAE_ENTRY, LatentKind::Ltr, "Baseline: GP-LTR on a VAE latent (LTR-VAE*)", ["ltr-vae"], []);
+latent_entry!(
+    T_REX_VAE_ENTRY,
+    LatentKind::Trex,
+    "Baseline: T-REX on a VAE latent, demonstrations ranked by length (T-REX-VAE*)",
+    ["trex-vae"],
+    []
+);
+latent_entry!(
+    SERVO_VAE_ENTRY,
+    LatentKind::Servo,
+    "Baseline: cosine similarity of a frame's latent to the demonstrations' final frames (Servo-VAE*)",
+    [],
+    []
+);
+latent_entry!(
+    GP_ME_VAE_ENTRY,
+    LatentKind::GpMe,
+    "Baseline: max-ent IRL with a GP reward on a VAE latent, sampled partition function (GP-ME-VAE*)",
+    [],
+    []
+);
+latent_entry!(
+    DEEP_ME_VAE_ENTRY,
+    LatentKind::DeepMe,
+    "Baseline: max-ent IRL with a network reward on a VAE latent, sampled partition function (Deep-ME-VAE*)",
+    [],
+    []
+);
+
+/// Parses a VAE* configuration and applies the overrides: `--pairs` to GP-PTR's comparisons,
+/// the training settings to the VAE trained first. Sections of the other latent rewards, and the
+/// VAE's when an encoder is given, are refused unless they are at their defaults.
+fn resolve_latent(kind: LatentKind, text: Option<&str>, o: &Overrides, data: &FitData<'_>) -> Result<LatentConfig> {
+    let mut c: LatentConfig = match text {
+        Some(t) => toml::from_str(t).map_err(|e| Error::InvalidConfig(e.message().replace('\n', " ")))?,
+        None => LatentConfig::default(),
+    };
+    let d = LatentConfig::default();
+    let name = kind.learner();
+    let why = format!("{name} does not read them");
+    if kind != LatentKind::GpPtr {
+        refuse_unused(&c.gp_ptr, &d.gp_ptr, "gp_ptr", &why)?;
+    }
+    if kind != LatentKind::Ltr {
+        refuse_unused(&c.ltr, &d.ltr, "ltr", &why)?;
+    }
+    if kind != LatentKind::Trex {
+        refuse_unused(&c.trex, &d.trex, "trex", &why)?;
+    }
+    if kind != LatentKind::GpMe {
+        refuse_unused(&c.gp_me, &d.gp_me, "gp_me", &why)?;
+    }
+    if kind != LatentKind::DeepMe {
+        refuse_unused(&c.deep_me, &d.deep_me, "deep_me", &why)?;
+    }
+    if data.encoder.is_some() {
+        refuse_unused(&c.vae, &d.vae, "vae", "with --encoder no VAE is trained")?;
+        if let Some(s) = o.given().into_iter().find(|s| VAE_TRAINING.contains(s)) {
+            return Err(Error::InvalidConfig(format!(
+                "{s} does not apply to {name} with --encoder (it sets the VAE trained when no encoder is given)"
+            )));
+        }
+    }
+    if let Some(p) = o.pairs {
+        if p == 0 {
+            return Err(Error::InvalidConfig("--pairs must be at least 1".into()));
+        }
+        c.gp_ptr.pairs.pairs = Some(p);
+    }
+    if let Some(s) = o.image_size {
+        c.vae.vae.image_size = s;
+    }
+    apply_training(&mut c.vae.train, o);
+    c.vae.vae.validate()?;
+    c.vae.train.validate()?;
+    Ok(c)
+}
+
+fn fit_latent(
+    kind: LatentKind,
+    text: Option<&str>,
+    o: &Overrides,
+    data: &FitData<'_>,
+    seed: u64,
+    run: &mut Run<'_>,
+) -> Result<Fitted> {
+    check_run(run)?;
+    let c = resolve_latent(kind, text, o, data)?;
+    if data.encoder.is_some()
+        && let Some(s) = run.given().first()
+    {
+        return Err(Error::InvalidConfig(format!(
+            "{s} does not apply to {} with --encoder (no VAE is trained)",
+            kind.learner()
+        )));
+    }
+    let demos = data.demos;
+    let m = c.fit_run(kind, demos, data.encoder.cloned(), &mut rng_from_seed(seed), run)?;
+    let summary =
+        vec![format!("fitted {} on {} demonstrations ({} frames)", kind.learner(), demos.len(), demos.total_frames())];
+    Ok(Fitted { model: m.into(), config_toml: to_toml(&c)?, summary, notes: Vec::new(), stopped_early: false })
 }
 
 /// Settings of the VAE* learners: the VAE trained when no encoder is given, and each latent
@@ -124,10 +288,6 @@ fn latent_demos(encoder: &VaeEncoder, demos: &Demonstrations) -> Result<Demonstr
     Demonstrations::new(trajectories)
 }
 
-fn to_json<T: Serialize>(v: &T) -> Result<serde_json::Value> {
-    serde_json::to_value(v).map_err(|e| Error::InvalidData(e.to_string()))
-}
-
 impl LatentConfig {
     /// Fits `kind` on `demos`, with `encoder` or a VAE trained first (under `run`).
     pub fn fit_run(
@@ -136,7 +296,7 @@ impl LatentConfig {
         demos: &Demonstrations,
         encoder: Option<VaeEncoder>,
         rng: &mut dyn Rng,
-        run: &mut NeuralRun<'_>,
+        run: &mut Run<'_>,
     ) -> Result<LatentModel> {
         let encoder = match encoder {
             Some(e) => {
@@ -238,7 +398,7 @@ impl LatentModel {
                 (Some(im), s)
             }
             LatentReward::Trex(m) => {
-                let (im, s) = trex_to_files(T_REX, m, &self.config, seed)?;
+                let (im, s) = trex_to_files(crate::trex::LEARNER, m, &self.config, seed)?;
                 (Some(im), s)
             }
             LatentReward::Servo(goals) => {
@@ -287,8 +447,8 @@ impl LatentModel {
             manifest(&saved.reward_learner, m.seed, &[saved.latent], saved.reward_config.clone(), saved.reward_fit);
         let expected = match kind {
             LatentKind::GpPtr => gp_ptr::LEARNER,
-            LatentKind::Ltr => crate::baseline_files::GP_LTR,
-            LatentKind::Trex => T_REX,
+            LatentKind::Ltr => crate::ltr::LEARNER,
+            LatentKind::Trex => crate::trex::LEARNER,
             LatentKind::Servo => "servo",
             LatentKind::GpMe => GP_ME,
             LatentKind::DeepMe => DEEP_ME,
@@ -332,6 +492,20 @@ impl LatentModel {
             }
         };
         Ok(Self { kind, encoder, reward, config: saved.reward_config })
+    }
+}
+
+impl LearnedModel for LatentModel {
+    fn learner(&self) -> &'static str {
+        self.kind.learner()
+    }
+
+    fn obs_shape(&self) -> &[usize] {
+        &self.encoder.obs_shape
+    }
+
+    fn to_files(&self, seed: Option<u64>) -> Result<(Manifest, ArrayStore)> {
+        LatentModel::to_files(self, seed)
     }
 }
 

@@ -4,9 +4,13 @@
 //! model: [`GpPtrConfig`] → [`GpPtr`] (probabilistic temporal ranking with a GP reward) and the
 //! baselines [`GpLtrConfig`] → [`GpLtr`] (reward regressed to normalised time),
 //! [`GpMeIrlConfig`] → [`GpMeIrl`] (maximum-entropy IRL with a GP reward) and [`TrexConfig`] →
-//! [`Trex`] (Bradley–Terry over ranked snippets; D-REX is T-REX on noise-ranked rollouts). Models are saved
-//! and loaded through [`SavedModel`] as a folder of `model.json` + `weights.safetensors`
-//! ([`model_file`]).
+//! [`Trex`] (Bradley–Terry over ranked snippets; D-REX is T-REX on noise-ranked rollouts), the
+//! neural learners ([`neural`]) and the VAE* learners on a pretrained VAE's latent ([`latent`]).
+//!
+//! The [`catalogue`] lists every learner once ([`LEARNERS`]): the CLI's `--learner`, model loading
+//! ([`SavedModel::load`]) and the Python package read it, and each learner's row says which
+//! settings it takes. Adding a learner is one module and one row (see [`catalogue`]). Models are
+//! saved as a folder of `model.json` + `weights.safetensors` ([`model_file`]).
 //!
 //! ```
 //! use ndarray::Array2;
@@ -25,7 +29,7 @@
 //! [`RewardLearner::fit`]: ptrank_core::RewardLearner::fit
 
 pub mod adversarial;
-pub mod baseline_files;
+pub mod catalogue;
 pub mod drex;
 pub mod encoder;
 pub mod gp_ptr;
@@ -38,17 +42,17 @@ pub mod mlp;
 pub mod model_file;
 pub mod neural;
 pub mod rating;
-pub mod saved;
 pub mod trex;
 
 pub use adversarial::{AdversarialConfig, AdversarialKind, AdversarialTrainer};
+pub use catalogue::Run;
+pub use catalogue::{LEARNERS, LearnerEntry, SavedModel};
 pub use drex::DrexConfig;
 pub use gp_ptr::{FitReport, GpPtr, GpPtrConfig};
 pub use latent::{LatentConfig, LatentKind, LatentModel};
 pub use ltr::{GpLtr, GpLtrConfig};
 pub use maxent::{GpMeIrl, GpMeIrlConfig};
-pub use neural::{MlPtrConfig, MlPtrVaeConfig, NeuralModel, NeuralRun, VaeConfig, VaeEncoder};
+pub use neural::{MlPtrConfig, MlPtrVaeConfig, NeuralModel, VaeConfig, VaeEncoder};
 pub use ptrank_core::RewardLearner;
 pub use rating::{Preference, Rating, RatingConfig, RatingModel, Winner};
-pub use saved::SavedModel;
 pub use trex::{Trex, TrexConfig};

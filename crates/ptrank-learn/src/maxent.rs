@@ -18,8 +18,10 @@
 //!
 //! Optimisation: Adam on `(u, log l, log β)` (Levine uses L-BFGS; the objective is the same).
 
+use std::path::Path;
+
 use ndarray::{Array1, Array2, ArrayView2};
-use ptrank_core::{Demonstrations, Error, Result, RewardLearner, RewardModel};
+use ptrank_core::{Demonstrations, Error, Result, RewardLearner, RewardModel, UncertainReward};
 use ptrank_envs::GridWorld;
 use ptrank_gp::linalg::Cholesky;
 use ptrank_gp::optim::Optimizer;
@@ -27,6 +29,107 @@ use ptrank_gp::{OptimizerKind, Prior};
 use ptrank_policy::{Horizon, TabularMdp, soft_value_iteration, visitation_frequencies};
 use rand::Rng;
 use serde::{Deserialize, Serialize};
+
+use crate::catalogue::{
+    FitData, Fitted, LearnedModel, LearnerEntry, Overrides, Resolve, Run, SavedModel, Setting, fit_plain, resolve_toml,
+    zero_variance,
+};
+use crate::model_file::{ArrayStore, Manifest, WEIGHTS, config_of, manifest, mat, to_json, vec1};
+
+/// Learner name of GP-ME-IRL model folders.
+pub const LEARNER: &str = "gp-me-irl";
+
+/// GP-ME-IRL's row of the catalogue.
+pub const ENTRY: LearnerEntry = LearnerEntry {
+    name: LEARNER,
+    aliases: &[],
+    about: "Baseline: maximum-entropy IRL with a GP reward (grid-world states; see --grid-size)",
+    settings: &[Setting::GridSize],
+    resolve: resolve_toml::<GpMeIrlConfig>,
+    fit: fit_entry,
+    load: load_entry,
+};
+
+impl Resolve for GpMeIrlConfig {
+    fn apply(&mut self, o: &Overrides, _: &FitData<'_>) -> Result<()> {
+        if let Some(g) = o.grid_size {
+            self.grid_size = g;
+        }
+        self.validate()
+    }
+}
+
+fn fit_entry(text: Option<&str>, o: &Overrides, data: &FitData<'_>, seed: u64, _: &mut Run<'_>) -> Result<Fitted> {
+    fit_plain::<GpMeIrlConfig, _>(LEARNER, text, o, data, seed, |model, config, demos| SavedGpMeIrl {
+        model,
+        config: config.clone(),
+        obs_shape: demos.obs_shape().to_vec(),
+    })
+}
+
+fn load_entry(m: &Manifest, mut store: ArrayStore, dir: &Path) -> Result<SavedModel> {
+    let w = dir.join(WEIGHTS);
+    let config: GpMeIrlConfig = config_of(m, dir)?;
+    let dim = m.obs_shape.iter().product();
+    let inducing = mat(store.take("inducing", &[None, Some(dim)], &w)?, &w)?;
+    let weights = vec1(store.take("weights", &[Some(inducing.nrows())], &w)?, &w)?;
+    let h = vec1(store.take("hyperparameters", &[Some(2)], &w)?, &w)?;
+    if !(h[0] > 0.0 && h[1] > 0.0) {
+        return Err(Error::format(&w, "hyperparameters must be positive"));
+    }
+    let model = GpMeIrl { inducing, weights, lengthscale: h[0], amplitude: h[1], trace: Vec::new() };
+    Ok(SavedGpMeIrl { model, config, obs_shape: m.obs_shape.clone() }.into())
+}
+
+/// A GP-ME-IRL model with its configuration and observation shape.
+#[derive(Debug, Clone)]
+pub struct SavedGpMeIrl {
+    /// The model.
+    pub model: GpMeIrl,
+    /// The configuration it was fitted with.
+    pub config: GpMeIrlConfig,
+    /// Shape of one observation.
+    pub obs_shape: Vec<usize>,
+}
+
+impl LearnedModel for SavedGpMeIrl {
+    fn learner(&self) -> &'static str {
+        LEARNER
+    }
+
+    fn obs_shape(&self) -> &[usize] {
+        &self.obs_shape
+    }
+
+    /// Inducing states, mean weights and hyperparameters.
+    fn to_files(&self, seed: Option<u64>) -> Result<(Manifest, ArrayStore)> {
+        let model = &self.model;
+        let mut store = ArrayStore::default();
+        store.insert("inducing", model.inducing.clone().into_dyn());
+        store.insert("weights", model.weights.clone().into_dyn());
+        store.insert("hyperparameters", Array1::from(vec![model.lengthscale, model.amplitude]).into_dyn());
+        let fit = serde_json::json!({
+            "inducing_points": model.inducing.nrows(),
+            "lengthscale": model.lengthscale,
+            "amplitude": model.amplitude,
+            "final_objective": model.trace.last(),
+        });
+        Ok((manifest(LEARNER, seed, &self.obs_shape, to_json(&self.config)?, fit), store))
+    }
+}
+
+impl RewardModel for SavedGpMeIrl {
+    fn reward_batch(&self, x: ArrayView2<'_, f32>) -> Result<Array1<f64>> {
+        self.model.reward_batch(x)
+    }
+}
+
+impl UncertainReward for SavedGpMeIrl {
+    /// The posterior-mean reward: variance 0.
+    fn reward_moments(&self, x: ArrayView2<'_, f32>) -> Result<(Array1<f64>, Array1<f64>)> {
+        zero_variance(&self.model, x)
+    }
+}
 
 /// GP-ME-IRL settings. Defaults: RBF kernel starting at `l = 1`, `β = 1`, with the PTR model's
 /// Gamma(2, 0.5) length-scale prior and a Gamma(2, 0.5) amplitude prior (both weak), noise

@@ -8,10 +8,11 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use ndarray::{ArrayD, IxDyn};
+use ndarray::{Array1, Array2, ArrayD, Ix1, Ix2, IxDyn};
 use ptrank_core::io::write_dir_atomically;
 use ptrank_core::{Error, PTRANK_VERSION, Result};
 use safetensors::tensor::{Dtype, SafeTensors, TensorView};
+use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
 /// The manifest's `format` field.
@@ -256,4 +257,25 @@ pub fn read_model(dir: &Path) -> Result<(Manifest, ArrayStore)> {
     }
     let arrays = ArrayStore::from_bytes(&bytes, &wpath)?;
     Ok((manifest, arrays))
+}
+
+/// A value as JSON (a configuration or fit summary for a manifest).
+pub fn to_json<T: Serialize>(v: &T) -> Result<serde_json::Value> {
+    serde_json::to_value(v).map_err(|e| Error::InvalidData(e.to_string()))
+}
+
+/// The manifest's configuration as the learner's config type.
+pub fn config_of<T: DeserializeOwned>(m: &Manifest, dir: &Path) -> Result<T> {
+    serde_json::from_value(m.config.clone())
+        .map_err(|e| Error::format(&dir.join(MANIFEST), format!("invalid {} configuration ({e})", m.learner)))
+}
+
+/// A stored array as a matrix.
+pub fn mat(a: ArrayD<f64>, path: &Path) -> Result<Array2<f64>> {
+    a.into_dimensionality::<Ix2>().map_err(|e| Error::format(path, e.to_string()))
+}
+
+/// A stored array as a vector.
+pub fn vec1(a: ArrayD<f64>, path: &Path) -> Result<Array1<f64>> {
+    a.into_dimensionality::<Ix1>().map_err(|e| Error::format(path, e.to_string()))
 }

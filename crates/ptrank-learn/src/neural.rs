@@ -10,18 +10,23 @@ use std::time::Instant;
 use burn::module::Module;
 use ndarray::{Array1, Array2, ArrayD, ArrayView2, IxDyn};
 use ptrank_core::{
-    Comparisons, Demonstrations, Error, Observer, PairSampler, Result, RewardLearner, RewardModel, Silent,
+    Comparisons, Demonstrations, Error, PairSampler, Result, RewardLearner, RewardModel, Silent, UncertainReward,
+    rng_from_seed,
 };
 use ptrank_nn::data::{ImageSet, StateSet, is_image_shape, pair_indices};
 use ptrank_nn::objectives::{Frames, ImagePairs, StatePairs};
 use ptrank_nn::params::{self, NamedArray};
-use ptrank_nn::train::{Checkpointing, Objective, OptimizerKind, TrainConfig, Trained, train};
+use ptrank_nn::train::{Objective, OptimizerKind, TrainConfig, Trained, train};
 use ptrank_nn::{Compute, ConvEncoder, ConvVae, ConvVaeConfig, ImageRewardNet, RewardMlp, RewardMlpConfig, saliency};
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
+use crate::catalogue::{
+    FitData, Fitted, LearnedModel, LearnerEntry, Overrides, Resolve, Run, SavedModel, Setting, refuse_unused, resolve,
+    resolve_toml, to_toml, zero_variance,
+};
 use crate::encoder::Encoder;
-use crate::model_file::{ArrayStore, MANIFEST, Manifest, WEIGHTS, manifest};
+use crate::model_file::{ArrayStore, MANIFEST, Manifest, WEIGHTS, manifest, to_json};
 
 /// Learner name of ML-PTR model folders.
 pub const ML_PTR: &str = "ml-ptr";
@@ -30,22 +35,202 @@ pub const ML_PTR_VAE: &str = "ml-ptr-vae";
 /// Learner name of VAE (encoder) model folders.
 pub const VAE: &str = "vae";
 
-/// How a neural fit runs: checkpoints, device, progress.
-pub struct NeuralRun<'a> {
-    /// Checkpoint folder, interval and resume.
-    pub checkpoints: Checkpointing,
-    /// Where the nets train.
-    pub compute: Compute,
-    /// Progress and stopping (Ctrl-C in the CLI); `None` is silent.
-    pub observer: Option<&'a mut dyn Observer>,
+/// Settings of every net trainer.
+const TRAINING: [Setting; 6] =
+    [Setting::Batch, Setting::Epochs, Setting::LearningRate, Setting::Checkpoint, Setting::Resume, Setting::Device];
+
+/// ML-PTR's row of the catalogue.
+pub const ML_PTR_ENTRY: LearnerEntry = LearnerEntry {
+    name: ML_PTR,
+    aliases: &[],
+    about: "Neural PTR: ranking loss on a reward net (RewardNet on states; conv encoder on images)",
+    settings: &[
+        Setting::Pairs,
+        Setting::Comparisons,
+        TRAINING[0],
+        TRAINING[1],
+        TRAINING[2],
+        TRAINING[3],
+        TRAINING[4],
+        TRAINING[5],
+        Setting::ImageSize,
+    ],
+    resolve: resolve_toml::<MlPtrConfig>,
+    fit: fit_ml_ptr,
+    load: load_ml_ptr,
+};
+
+/// ML-PTR-VAE's row of the catalogue.
+pub const ML_PTR_VAE_ENTRY: LearnerEntry = LearnerEntry {
+    name: ML_PTR_VAE,
+    aliases: &[],
+    about: "Neural PTR on images, trained jointly with the convolutional VAE (the paper's loss)",
+    settings: ML_PTR_ENTRY.settings,
+    resolve: resolve_toml::<MlPtrVaeConfig>,
+    fit: fit_ml_ptr_vae,
+    load: load_ml_ptr_vae,
+};
+
+/// The VAE's row of the catalogue.
+pub const VAE_ENTRY: LearnerEntry = LearnerEntry {
+    name: VAE,
+    aliases: &[],
+    about: "The convolutional VAE alone: an encoder for the VAE* learners (--encoder)",
+    settings: &[TRAINING[0], TRAINING[1], TRAINING[2], TRAINING[3], TRAINING[4], TRAINING[5], Setting::ImageSize],
+    resolve: resolve_toml::<VaeConfig>,
+    fit: fit_vae,
+    load: load_vae,
+};
+
+/// `--batch`, `--epochs` and `--learning-rate` on a trainer's settings.
+pub fn apply_training(t: &mut TrainConfig, o: &Overrides) {
+    if let Some(e) = o.epochs {
+        t.epochs = e;
+    }
+    if let Some(b) = o.batch {
+        t.batch = b;
+    }
+    if let Some(lr) = o.learning_rate {
+        t.learning_rate = lr;
+    }
 }
 
-impl NeuralRun<'_> {
-    /// CPU, no checkpoints, no progress.
-    pub fn silent() -> Self {
-        Self { checkpoints: Checkpointing::default(), compute: Compute::Cpu, observer: None }
+fn apply_pairs(p: &mut PairSampler, o: &Overrides) -> Result<()> {
+    if let Some(n) = o.pairs {
+        if n == 0 {
+            return Err(Error::InvalidConfig("--pairs must be at least 1".into()));
+        }
+        p.pairs = Some(n);
     }
+    Ok(())
+}
 
+impl Resolve for MlPtrConfig {
+    /// The observation shape picks the net: `[states]`/`[mlp]` are read on state vectors,
+    /// `[images]`/`[vae]` (and `--image-size`) on images.
+    fn apply(&mut self, o: &Overrides, data: &FitData<'_>) -> Result<()> {
+        apply_pairs(&mut self.pairs, o)?;
+        let d = MlPtrConfig::default();
+        if is_image_shape(data.demos.obs_shape()) {
+            let why = "the demonstrations are images, which train the conv encoder ([images], [vae])";
+            refuse_unused(&self.states, &d.states, "states", why)?;
+            refuse_unused(&self.mlp, &d.mlp, "mlp", why)?;
+            if let Some(s) = o.image_size {
+                self.vae.image_size = s;
+            }
+            apply_training(&mut self.images, o);
+            self.vae.validate()?;
+            self.images.validate()
+        } else {
+            let why = "the demonstrations are state vectors, which train the RewardNet ([states], [mlp])";
+            refuse_unused(&self.images, &d.images, "images", why)?;
+            refuse_unused(&self.vae, &d.vae, "vae", why)?;
+            if o.image_size.is_some() {
+                return Err(Error::InvalidConfig(format!(
+                    "--image-size applies to ml-ptr on images; these demonstrations are state vectors of shape {:?}",
+                    data.demos.obs_shape()
+                )));
+            }
+            apply_training(&mut self.states, o);
+            self.states.validate()
+        }
+    }
+}
+
+impl Resolve for MlPtrVaeConfig {
+    fn apply(&mut self, o: &Overrides, _: &FitData<'_>) -> Result<()> {
+        apply_pairs(&mut self.pairs, o)?;
+        if let Some(s) = o.image_size {
+            self.vae.image_size = s;
+        }
+        apply_training(&mut self.train, o);
+        self.vae.validate()?;
+        self.train.validate()
+    }
+}
+
+impl Resolve for VaeConfig {
+    fn apply(&mut self, o: &Overrides, _: &FitData<'_>) -> Result<()> {
+        if let Some(s) = o.image_size {
+            self.vae.image_size = s;
+        }
+        apply_training(&mut self.train, o);
+        self.vae.validate()?;
+        self.train.validate()
+    }
+}
+
+/// `--resume` needs a checkpoint folder.
+pub fn check_run(run: &Run<'_>) -> Result<()> {
+    if run.checkpoints.resume && run.checkpoints.dir.is_none() {
+        return Err(Error::InvalidConfig("--resume needs --checkpoint DIR".into()));
+    }
+    Ok(())
+}
+
+/// What the CLI says after a neural fit.
+fn neural_fitted(model: NeuralModel, config_toml: String, demos: &Demonstrations, run: &Run<'_>) -> Fitted {
+    let r = model.report().clone();
+    let loss = r.final_loss.map_or("n/a".to_string(), |l| format!("{l:.4}"));
+    let mut summary = vec![
+        format!(
+            "fitted {} on {} demonstrations ({} frames) in {:.2}s",
+            model.learner(),
+            demos.len(),
+            demos.total_frames(),
+            r.seconds
+        ),
+        format!("{} training items; steps {}/{}; last epoch loss {loss}", r.items, r.steps, r.total_steps),
+    ];
+    if r.stopped_early {
+        summary.push(match &run.checkpoints.dir {
+            Some(dir) => format!("stopped early: continue with --resume --checkpoint {}", dir.display()),
+            None => "stopped early (no --checkpoint was given, so this run cannot be resumed)".into(),
+        });
+    }
+    Fitted { model: model.into(), config_toml, summary, notes: Vec::new(), stopped_early: r.stopped_early }
+}
+
+fn fit_ml_ptr(text: Option<&str>, o: &Overrides, data: &FitData<'_>, seed: u64, run: &mut Run<'_>) -> Result<Fitted> {
+    check_run(run)?;
+    let c: MlPtrConfig = resolve(text, o, data)?;
+    let m = c.fit_run(data.demos, data.comparisons, &mut rng_from_seed(seed), run)?;
+    Ok(neural_fitted(m, to_toml(&c)?, data.demos, run))
+}
+
+fn fit_ml_ptr_vae(
+    text: Option<&str>,
+    o: &Overrides,
+    data: &FitData<'_>,
+    seed: u64,
+    run: &mut Run<'_>,
+) -> Result<Fitted> {
+    check_run(run)?;
+    let c: MlPtrVaeConfig = resolve(text, o, data)?;
+    let m = c.fit_run(data.demos, data.comparisons, &mut rng_from_seed(seed), run)?;
+    Ok(neural_fitted(m, to_toml(&c)?, data.demos, run))
+}
+
+fn fit_vae(text: Option<&str>, o: &Overrides, data: &FitData<'_>, seed: u64, run: &mut Run<'_>) -> Result<Fitted> {
+    check_run(run)?;
+    let c: VaeConfig = resolve(text, o, data)?;
+    let m = c.fit_run(data.demos, &mut rng_from_seed(seed), run)?;
+    Ok(neural_fitted(m, to_toml(&c)?, data.demos, run))
+}
+
+fn load_ml_ptr(m: &Manifest, store: ArrayStore, dir: &Path) -> Result<SavedModel> {
+    NeuralModel::from_files(ML_PTR, m, store, dir).map(SavedModel::from)
+}
+
+fn load_ml_ptr_vae(m: &Manifest, store: ArrayStore, dir: &Path) -> Result<SavedModel> {
+    NeuralModel::from_files(ML_PTR_VAE, m, store, dir).map(SavedModel::from)
+}
+
+fn load_vae(m: &Manifest, store: ArrayStore, dir: &Path) -> Result<SavedModel> {
+    NeuralModel::from_files(VAE, m, store, dir).map(SavedModel::from)
+}
+
+impl Run<'_> {
     /// Trains `net` on `objective` under this run's settings.
     pub fn train<O: Objective>(
         &mut self,
@@ -54,18 +239,15 @@ impl NeuralRun<'_> {
         config: &TrainConfig,
         seed: u64,
     ) -> Result<Trained<O::Net>> {
-        let device = self.compute.training_device()?;
+        let device = self.training_device()?;
         let mut silent = Silent;
-        let observer: &mut dyn Observer = match self.observer.as_deref_mut() {
-            Some(o) => o,
-            None => &mut silent,
-        };
-        train(objective, net, config, seed, &self.checkpoints, &device, observer)
+        let checkpoints = self.checkpoints.clone();
+        train(objective, net, config, seed, &checkpoints, &device, self.observer(&mut silent))
     }
 
-    /// The training device.
-    pub fn device(&self) -> Result<burn::tensor::Device> {
-        self.compute.training_device()
+    /// The training device (the CPU unless one was asked for).
+    pub fn training_device(&self) -> Result<burn::tensor::Device> {
+        self.device.unwrap_or_default().training_device()
     }
 }
 
@@ -244,10 +426,6 @@ fn comparisons_for(
     }
 }
 
-fn to_json<T: Serialize>(v: &T) -> Result<serde_json::Value> {
-    serde_json::to_value(v).map_err(|e| Error::InvalidData(e.to_string()))
-}
-
 fn images_of(demos: &Demonstrations, vae: &ConvVaeConfig) -> Result<ImageSet> {
     vae.validate()?;
     if !is_image_shape(demos.obs_shape()) {
@@ -266,12 +444,12 @@ impl MlPtrConfig {
         demos: &Demonstrations,
         comparisons: Option<&Comparisons>,
         rng: &mut dyn Rng,
-        run: &mut NeuralRun<'_>,
+        run: &mut Run<'_>,
     ) -> Result<NeuralModel> {
         let comparisons = comparisons_for(&self.pairs, demos, comparisons, rng)?;
         let pairs = pair_indices(demos, &comparisons);
         let seed = rng.next_u64();
-        let device = run.device()?;
+        let device = run.training_device()?;
         let start = Instant::now();
         let frames = demos.total_frames();
         let (net, report) = if is_image_shape(demos.obs_shape()) {
@@ -301,7 +479,7 @@ impl MlPtrVaeConfig {
         demos: &Demonstrations,
         comparisons: Option<&Comparisons>,
         rng: &mut dyn Rng,
-        run: &mut NeuralRun<'_>,
+        run: &mut Run<'_>,
     ) -> Result<NeuralModel> {
         if !(self.ranking_weight.is_finite() && self.ranking_weight >= 0.0) {
             return Err(Error::InvalidConfig("ranking_weight must be finite and non-negative".into()));
@@ -310,7 +488,7 @@ impl MlPtrVaeConfig {
         let comparisons = comparisons_for(&self.pairs, demos, comparisons, rng)?;
         let pairs = pair_indices(demos, &comparisons);
         let seed = rng.next_u64();
-        let device = run.device()?;
+        let device = run.training_device()?;
         let start = Instant::now();
         let objective = ImagePairs {
             images,
@@ -330,10 +508,10 @@ impl MlPtrVaeConfig {
 
 impl VaeConfig {
     /// Trains the VAE on every frame of `demos`.
-    pub fn fit_run(&self, demos: &Demonstrations, rng: &mut dyn Rng, run: &mut NeuralRun<'_>) -> Result<NeuralModel> {
+    pub fn fit_run(&self, demos: &Demonstrations, rng: &mut dyn Rng, run: &mut Run<'_>) -> Result<NeuralModel> {
         let images = images_of(demos, &self.vae)?;
         let seed = rng.next_u64();
-        let device = run.device()?;
+        let device = run.training_device()?;
         let start = Instant::now();
         let frames = images.len();
         let objective = Frames { images, seed };
@@ -355,7 +533,7 @@ macro_rules! silent_learner {
         impl RewardLearner for $config {
             type Model = NeuralModel;
             fn fit(&self, demos: &Demonstrations, rng: &mut dyn Rng) -> Result<NeuralModel> {
-                self.fit_run(demos, None, rng, &mut NeuralRun::silent())
+                self.fit_run(demos, None, rng, &mut Run::silent())
             }
         }
     };
@@ -559,6 +737,27 @@ impl NeuralModel {
     }
 }
 
+impl LearnedModel for NeuralModel {
+    fn learner(&self) -> &'static str {
+        self.learner
+    }
+
+    fn obs_shape(&self) -> &[usize] {
+        &self.obs_shape
+    }
+
+    fn to_files(&self, seed: Option<u64>) -> Result<(Manifest, ArrayStore)> {
+        NeuralModel::to_files(self, seed)
+    }
+}
+
+impl UncertainReward for NeuralModel {
+    /// A network reward: variance 0.
+    fn reward_moments(&self, x: ArrayView2<'_, f32>) -> Result<(Array1<f64>, Array1<f64>)> {
+        zero_variance(self, x)
+    }
+}
+
 impl RewardModel for NeuralModel {
     fn reward_batch(&self, x: ArrayView2<'_, f32>) -> Result<Array1<f64>> {
         let device = Compute::Cpu.device()?;
@@ -571,7 +770,7 @@ impl RewardModel for NeuralModel {
             }
             NeuralNet::Vae(..) => {
                 return Err(Error::InvalidData(
-                    "a VAE model has no reward: pass it as --encoder to gp-ptr-vae, ltr-vae, trex-vae or servo-vae"
+                    "a VAE model has no reward: pass it as --encoder to a VAE* learner (gp-ptr-vae, gp-ltr-vae, t-rex-vae, servo-vae, gp-me-vae, deep-me-vae)"
                         .into(),
                 ));
             }

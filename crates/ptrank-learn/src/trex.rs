@@ -14,14 +14,146 @@
 //! on the distinct states of the data and sums by index: the same loss and gradient as running it
 //! on every snippet, at a fraction of the cost when states repeat (grid worlds).
 
+use std::path::Path;
+
 use ndarray::{Array1, Array2, ArrayView2};
-use ptrank_core::{Demonstrations, Error, Result, RewardLearner, RewardModel};
+use ptrank_core::{Demonstrations, Error, Result, RewardLearner, RewardModel, UncertainReward};
 use rand::{Rng, RngExt};
 use serde::{Deserialize, Serialize};
 
 use ptrank_gp::quadrature::{log_sigmoid, sigmoid};
 
-use crate::mlp::{Mlp, MlpAdam};
+use crate::catalogue::{
+    FitData, Fitted, LearnedModel, LearnerEntry, Overrides, Resolve, Run, SavedModel, Setting, fit_plain, resolve_toml,
+    zero_variance,
+};
+use crate::mlp::{Dense, Mlp, MlpAdam};
+use crate::model_file::{ArrayStore, MANIFEST, Manifest, WEIGHTS, manifest, mat, to_json, vec1};
+
+/// Learner name of T-REX model folders.
+pub const LEARNER: &str = "t-rex";
+
+/// T-REX's row of the catalogue.
+pub const ENTRY: LearnerEntry = LearnerEntry {
+    name: LEARNER,
+    aliases: &[],
+    about: "Baseline: T-REX, demonstrations ranked by length (shorter better)",
+    settings: &[Setting::Color],
+    resolve: resolve_toml::<TrexConfig>,
+    fit: fit_entry,
+    load: load_entry,
+};
+
+impl Resolve for TrexConfig {
+    fn apply(&mut self, _: &Overrides, _: &FitData<'_>) -> Result<()> {
+        self.validate()
+    }
+}
+
+fn fit_entry(text: Option<&str>, o: &Overrides, data: &FitData<'_>, seed: u64, _: &mut Run<'_>) -> Result<Fitted> {
+    fit_plain::<TrexConfig, _>(LEARNER, text, o, data, seed, |model, config, _| SavedTrex::new(LEARNER, model, config))
+}
+
+fn load_entry(m: &Manifest, store: ArrayStore, dir: &Path) -> Result<SavedModel> {
+    Ok(SavedTrex { model: trex_from_files(m, store, dir)?, learner: LEARNER, config: m.config.clone() }.into())
+}
+
+/// A T-REX network saved under `learner` (T-REX, or D-REX, which trains one on its rollouts),
+/// with the configuration it was fitted with.
+#[derive(Debug, Clone)]
+pub struct SavedTrex {
+    /// The network.
+    pub model: Trex,
+    /// `t-rex` or `d-rex`.
+    pub learner: &'static str,
+    /// The configuration, as written in the model folder.
+    pub config: serde_json::Value,
+}
+
+impl SavedTrex {
+    /// A model of `learner` fitted with `config`.
+    pub fn new<C: Serialize>(learner: &'static str, model: Trex, config: &C) -> Self {
+        Self { model, learner, config: serde_json::to_value(config).unwrap_or(serde_json::Value::Null) }
+    }
+}
+
+impl LearnedModel for SavedTrex {
+    fn learner(&self) -> &'static str {
+        self.learner
+    }
+
+    fn obs_shape(&self) -> &[usize] {
+        self.model.obs_shape()
+    }
+
+    fn to_files(&self, seed: Option<u64>) -> Result<(Manifest, ArrayStore)> {
+        trex_to_files(self.learner, &self.model, &self.config, seed)
+    }
+}
+
+impl RewardModel for SavedTrex {
+    fn reward_batch(&self, x: ArrayView2<'_, f32>) -> Result<Array1<f64>> {
+        self.model.reward_batch(x)
+    }
+}
+
+impl UncertainReward for SavedTrex {
+    /// A network reward: variance 0.
+    fn reward_moments(&self, x: ArrayView2<'_, f32>) -> Result<(Array1<f64>, Array1<f64>)> {
+        zero_variance(&self.model, x)
+    }
+}
+
+/// A T-REX network's model folder under `learner`: the layers and the input standardisation.
+pub fn trex_to_files<C: Serialize>(
+    learner: &str,
+    model: &Trex,
+    config: &C,
+    seed: Option<u64>,
+) -> Result<(Manifest, ArrayStore)> {
+    let mut store = ArrayStore::default();
+    for (k, l) in model.net.layers.iter().enumerate() {
+        store.insert(&format!("layer{k}.w"), l.w.clone().into_dyn());
+        store.insert(&format!("layer{k}.b"), l.b.clone().into_dyn());
+    }
+    store.insert("norm.mean", model.norm.mean.clone().into_dyn());
+    store.insert("norm.sd", model.norm.sd.clone().into_dyn());
+    let fit = serde_json::json!({ "layers": model.net.layers.len(), "final_loss": model.final_loss });
+    Ok((manifest(learner, seed, model.obs_shape(), to_json(config)?, fit), store))
+}
+
+/// Loads a T-REX network from a model folder (T-REX, D-REX, or a latent reward's arrays).
+pub fn trex_from_files(m: &Manifest, mut store: ArrayStore, dir: &Path) -> Result<Trex> {
+    let w = dir.join(WEIGHTS);
+    let layers = m
+        .fit
+        .get("layers")
+        .and_then(serde_json::Value::as_u64)
+        .ok_or_else(|| Error::format(&dir.join(MANIFEST), "fit summary lacks the number of layers"))?
+        as usize;
+    if layers == 0 {
+        return Err(Error::format(&dir.join(MANIFEST), "a network needs at least one layer"));
+    }
+    let dim = m.obs_shape.iter().product();
+    let mut net = Vec::with_capacity(layers);
+    let mut width = dim;
+    for k in 0..layers {
+        let wk = mat(store.take(&format!("layer{k}.w"), &[None, Some(width)], &w)?, &w)?;
+        let bk = vec1(store.take(&format!("layer{k}.b"), &[Some(wk.nrows())], &w)?, &w)?;
+        width = wk.nrows();
+        net.push(Dense { w: wk, b: bk });
+    }
+    if width != 1 {
+        return Err(Error::format(&w, format!("the last layer has {width} outputs, a reward has 1")));
+    }
+    let mean = vec1(store.take("norm.mean", &[Some(dim)], &w)?, &w)?;
+    let sd = vec1(store.take("norm.sd", &[Some(dim)], &w)?, &w)?;
+    if sd.iter().any(|v| *v <= 0.0) {
+        return Err(Error::format(&w, "standardisation scales must be positive"));
+    }
+    let final_loss = m.fit.get("final_loss").and_then(serde_json::Value::as_f64).unwrap_or(f64::NAN);
+    Ok(Trex::from_parts(Mlp { layers: net }, Standardizer { mean, sd }, final_loss, m.obs_shape.clone()))
+}
 
 /// T-REX settings.
 ///

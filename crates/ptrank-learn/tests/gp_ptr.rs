@@ -122,7 +122,7 @@ fn same_seed_bit_equal_and_save_load_identical() {
     assert!(a.posterior().is_some());
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("model");
-    SavedModel::GpPtr(a.clone()).save(&path, Some(9)).unwrap();
+    SavedModel::from(a.clone()).save(&path, Some(9)).unwrap();
     let loaded = SavedModel::load(&path).unwrap();
     let states = grid();
     let (m1, v1) = a.reward_moments(states.view()).unwrap();
@@ -131,7 +131,7 @@ fn same_seed_bit_equal_and_save_load_identical() {
     assert_eq!(v1, v2);
     // A second save of the same model writes the same bytes.
     let path2 = dir.path().join("model2");
-    SavedModel::GpPtr(b).save(&path2, Some(9)).unwrap();
+    SavedModel::from(b).save(&path2, Some(9)).unwrap();
     assert_eq!(
         std::fs::read(path.join("weights.safetensors")).unwrap(),
         std::fs::read(path2.join("weights.safetensors")).unwrap()
@@ -204,7 +204,7 @@ fn inducing_point_model_saves_and_loads_with_identical_predictions() {
     let again = cfg.fit(&demos, &mut rng_from_seed(2)).unwrap();
     assert_eq!(model.sparse_posterior(), again.sparse_posterior(), "same seed, same posterior");
     let dir = tempfile::tempdir().unwrap();
-    SavedModel::GpPtr(model.clone()).save(dir.path(), Some(2)).unwrap();
+    SavedModel::from(model.clone()).save(dir.path(), Some(2)).unwrap();
     let loaded = SavedModel::load(dir.path()).unwrap();
     let x = demos.stacked_obs();
     assert_eq!(model.reward_moments(x.view()).unwrap(), loaded.reward_moments(x.view()).unwrap());

@@ -5,7 +5,7 @@
 use ndarray::Array2;
 use ptrank_core::{Demonstrations, RewardModel, Trajectory, UncertainReward, rng_from_seed};
 use ptrank_learn::latent::LatentKind;
-use ptrank_learn::{LatentConfig, MlPtrConfig, NeuralRun, SavedModel, VaeConfig};
+use ptrank_learn::{LatentConfig, MlPtrConfig, Run, SavedModel, VaeConfig};
 use ptrank_nn::ConvVaeConfig;
 
 fn state_demos() -> Demonstrations {
@@ -33,12 +33,12 @@ fn ml_ptr_on_states_ranks_time_and_round_trips_through_a_model_folder() {
     let mut cfg = MlPtrConfig::default();
     cfg.states.epochs = 30;
     cfg.states.learning_rate = 3e-3;
-    let model = cfg.fit_run(&demos, None, &mut rng_from_seed(1), &mut NeuralRun::silent()).unwrap();
+    let model = cfg.fit_run(&demos, None, &mut rng_from_seed(1), &mut Run::silent()).unwrap();
     let x = demos.trajectories()[0].obs();
     let r = model.reward_batch(x).unwrap();
     assert!(r[19] > r[0], "later states should score higher: {} vs {}", r[19], r[0]);
     let dir = tempfile::tempdir().unwrap();
-    let saved = SavedModel::Neural(model);
+    let saved = SavedModel::from(model);
     saved.save(&dir.path().join("m"), Some(1)).unwrap();
     let loaded = SavedModel::load(&dir.path().join("m")).unwrap();
     assert_eq!(loaded.learner(), "ml-ptr");
@@ -65,14 +65,14 @@ fn latent_learners_round_trip_and_servo_scores_final_frames_one() {
     cfg.deep_me.iterations = 100;
     let dir = tempfile::tempdir().unwrap();
     let mut rng = rng_from_seed(2);
-    let mut run = NeuralRun::silent();
+    let mut run = Run::silent();
     let encoder = cfg.vae.fit_run(&demos, &mut rng, &mut run).unwrap().encoder().unwrap();
     for kind in
         [LatentKind::GpPtr, LatentKind::Servo, LatentKind::Ltr, LatentKind::Trex, LatentKind::GpMe, LatentKind::DeepMe]
     {
         let m = cfg.fit_run(kind, &demos, Some(encoder.clone()), &mut rng, &mut run).unwrap();
         let path = dir.path().join(kind.learner());
-        let saved = SavedModel::Latent(m);
+        let saved = SavedModel::from(m);
         saved.save(&path, Some(2)).unwrap();
         let loaded = SavedModel::load(&path).unwrap();
         let x = demos.stacked_obs();

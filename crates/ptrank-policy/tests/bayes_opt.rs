@@ -4,6 +4,7 @@
 
 use ptrank_core::rng_from_seed;
 use ptrank_policy::{BayesOptConfig, BayesOptUcb, Pose};
+use rand::RngExt;
 use rand_distr::{Distribution, Normal};
 
 /// A Gaussian bump of amplitude `height` and width `width` (metres) at `peak`.
@@ -20,16 +21,34 @@ fn dist(a: Pose, b: Pose) -> f64 {
 
 #[test]
 fn finds_the_peak_of_a_noisy_bump() {
-    let peak = [0.031, 0.018, 0.012];
-    let f = bump(peak, 0.008, 3.0);
+    // An 8 mm bump inside the default 50 × 50 × 30 mm box, on the scale of the GP's length
+    // scale bound (10 mm); its height 3 is well above the prior's UCB of 1 far from data.
+    let (peak, height) = ([0.031, 0.018, 0.012], 3.0);
+    let f = bump(peak, 0.008, height);
     let mut noise_rng = rng_from_seed(11);
     let noise = Normal::new(0.0, 0.05).unwrap();
     let cfg = BayesOptConfig { max_steps: 150, ..BayesOptConfig::default() };
-    let mut bo = BayesOptUcb::new(cfg, 3).unwrap();
+    let mut bo = BayesOptUcb::new(cfg.clone(), 3).unwrap();
     let trace = bo.run(|p| f(p) + noise.sample(&mut noise_rng)).unwrap();
-    assert!(trace.observations.len() <= 150);
     let (best, _) = trace.best.unwrap();
     assert!(dist(best, peak) < 3e-3, "best pose {best:?} is {:.2} mm from the peak", dist(best, peak) * 1e3);
+    // The bump fills a few percent of the box: uniform poses score ≈ 0.1 of its height on
+    // average (≈ 0.29 here), the best pose ≥ 0.93 of it.
+    let mut rng = rng_from_seed(12);
+    let random_mean = (0..2000)
+        .map(|_| f(std::array::from_fn(|d| cfg.lower[d] + rng.random::<f64>() * (cfg.upper[d] - cfg.lower[d]))))
+        .sum::<f64>()
+        / 2000.0;
+    assert!(f(best) > 5.0 * random_mean, "best pose scores {:.3}, random poses {random_mean:.3} on average", f(best));
+    // Once found, the peak is exploited: the last asks sit on the bump, not spread over the box.
+    let tail = &trace.observations[trace.observations.len() - 10..];
+    let tail_mean = tail.iter().map(|(p, _)| f(*p)).sum::<f64>() / tail.len() as f64;
+    assert!(
+        tail_mean > 0.5 * height && tail_mean > 3.0 * random_mean,
+        "the last 10 of {} asks score {tail_mean:.3} on average (height {height}, random poses {random_mean:.3}): {:?}",
+        trace.observations.len(),
+        tail.iter().map(|(p, _)| *p).collect::<Vec<_>>()
+    );
 }
 
 #[test]

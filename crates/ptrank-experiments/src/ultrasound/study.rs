@@ -17,7 +17,7 @@ use ptrank_core::{Demonstrations, RewardLearner, RewardModel, rng_from_seed};
 use ptrank_envs::ultrasound::UltrasoundPhantom;
 use ptrank_learn::latent::LatentKind;
 use ptrank_learn::rating::{RatingConfig, RatingModel, simulate_comparisons};
-use ptrank_learn::{LatentConfig, MlPtrConfig, MlPtrVaeConfig, NeuralRun, SavedModel, VaeConfig};
+use ptrank_learn::{LatentConfig, MlPtrConfig, MlPtrVaeConfig, Run, SavedModel, VaeConfig};
 use ptrank_policy::bayes_opt::{BayesOptConfig, BayesOptUcb};
 use rand::RngExt;
 use rayon::prelude::*;
@@ -268,7 +268,7 @@ pub fn run_study(study: &UltrasoundStudy, seed: u64, say: &(dyn Fn(&str) + Sync)
     let all = to_demonstrations(&scans, side)?;
     let (train, test) = split(&all, s.held_out)?;
     say(&format!("training the VAE on {} frames ({}×{} input)", train.total_frames(), s.image_size, s.image_size));
-    let mut run = NeuralRun::silent();
+    let mut run = Run::silent();
     let vae = s.vae.fit_run(&train, &mut method_rng(seed, "vae"), &mut run)?;
     let encoder = vae.encoder().context("the VAE has no encoder")?;
     let mut models: Vec<(String, SavedModel)> = Vec::new();
@@ -284,7 +284,7 @@ pub fn run_study(study: &UltrasoundStudy, seed: u64, say: &(dyn Fn(&str) + Sync)
     for (name, kind) in latent_methods {
         say(&format!("fitting {name}"));
         match s.latent.fit_run(kind, &train, Some(encoder.clone()), &mut method_rng(seed, name), &mut run) {
-            Ok(m) => models.push((name.to_string(), SavedModel::Latent(m))),
+            Ok(m) => models.push((name.to_string(), SavedModel::from(m))),
             // T-REX ranks demonstrations by length; with equal lengths it has nothing to learn from.
             Err(e) if kind == LatentKind::Trex => missing.push(format!("{name} (not applicable: {e})")),
             Err(e) => return Err(e).with_context(|| name.to_string()),
@@ -292,10 +292,10 @@ pub fn run_study(study: &UltrasoundStudy, seed: u64, say: &(dyn Fn(&str) + Sync)
     }
     say("fitting ML-PTR-VAE");
     let m = s.ml_ptr_vae.fit_run(&train, None, &mut method_rng(seed, "ML-PTR-VAE"), &mut run)?;
-    models.push(("ML-PTR-VAE".into(), SavedModel::Neural(m)));
+    models.push(("ML-PTR-VAE".into(), SavedModel::from(m)));
     say("fitting ML-PTR");
     let m = s.ml_ptr.fit(&train, &mut method_rng(seed, "ML-PTR"))?;
-    models.push(("ML-PTR".into(), SavedModel::Neural(m)));
+    models.push(("ML-PTR".into(), SavedModel::from(m)));
 
     // Rating the held-out frames.
     let test_obs = test.stacked_obs();

@@ -1,0 +1,177 @@
+//! The learner catalogue: every learner × every setting either changes the resolved
+//! configuration or is refused with an error naming the flag and the learner; keys a chosen mode
+//! does not read are refused; one fit entry point serves every learner.
+
+#![allow(clippy::unwrap_used)]
+
+use ndarray::Array2;
+use ptrank_core::{Demonstrations, Trajectory, UncertainReward};
+use ptrank_learn::catalogue::{self, FitData, LEARNERS, LearnerEntry, Overrides, Run, SavedModel, Setting};
+
+/// Grid-world-like states `[x, y]` on a 10 × 10 grid (what the grid learners need too).
+fn state_demos() -> Demonstrations {
+    let walk = |start: (i32, i32), n: usize| {
+        let rows = Array2::from_shape_fn((n, 2), |(t, j)| {
+            let (x, y) = (start.0 + t as i32, start.1);
+            (if j == 0 { x.min(9) } else { y }) as f32
+        });
+        Trajectory::from_states(rows).unwrap()
+    };
+    Demonstrations::new(vec![walk((0, 2), 8), walk((1, 5), 7)]).unwrap()
+}
+
+fn image_demos() -> Demonstrations {
+    let side = 16;
+    let demo = |n: usize| {
+        let rows = Array2::from_shape_fn((n, side * side), |(t, i)| ((i + t) % 7) as f32 / 7.0);
+        Trajectory::new(rows, vec![side, side]).unwrap()
+    };
+    Demonstrations::new(vec![demo(6), demo(8)]).unwrap()
+}
+
+/// Overrides with `s` alone set to a non-default value (`None` for settings that are not
+/// configuration values: comparisons, checkpoints, device, encoder, colour).
+fn only(s: Setting) -> Option<Overrides> {
+    let mut o = Overrides::default();
+    match s {
+        Setting::Pairs => o.pairs = Some(7),
+        Setting::MaxIterations => o.max_iterations = Some(17),
+        Setting::Inducing => o.inducing = Some(5),
+        Setting::Batch => o.batch = Some(9),
+        Setting::Epochs => o.epochs = Some(3),
+        Setting::LearningRate => o.learning_rate = Some(0.123),
+        Setting::ImageSize => o.image_size = Some(32),
+        Setting::GridSize => o.grid_size = Some(7),
+        _ => return None,
+    }
+    assert_eq!(o.given(), vec![s]);
+    Some(o)
+}
+
+fn image_only(e: &LearnerEntry) -> bool {
+    e.settings.contains(&Setting::Encoder) || e.name == "ml-ptr-vae" || e.name == "vae"
+}
+
+#[test]
+fn every_learner_and_every_setting_applies_or_is_refused() {
+    let states = state_demos();
+    let images = image_demos();
+    let mut applied = 0;
+    let mut refused_by_mode = Vec::new();
+    for entry in LEARNERS {
+        let sets: Vec<&Demonstrations> = if entry.name == "ml-ptr" {
+            vec![&states, &images]
+        } else if image_only(entry) {
+            vec![&images]
+        } else {
+            vec![&states]
+        };
+        for demos in sets {
+            let data = FitData::new(demos);
+            let baseline = (entry.resolve)(None, &Overrides::default(), &data).unwrap();
+            for s in Setting::ALL {
+                let checked = entry.check(&[s]);
+                if !entry.settings.contains(&s) {
+                    let msg = checked.expect_err(&format!("{} should refuse {s}", entry.name)).to_string();
+                    assert!(msg.contains(s.flag()) && msg.contains(entry.name), "{msg}");
+                    continue;
+                }
+                checked.unwrap();
+                let Some(o) = only(s) else { continue };
+                match (entry.resolve)(None, &o, &data) {
+                    Ok(toml) => {
+                        assert_ne!(toml, baseline, "{} accepts {s} but its configuration does not change", entry.name);
+                        applied += 1;
+                    }
+                    Err(e) => {
+                        let msg = e.to_string();
+                        assert!(msg.contains(s.flag()), "{} refused {s} without naming it: {msg}", entry.name);
+                        refused_by_mode.push(format!("{} {s}", entry.name));
+                    }
+                }
+            }
+        }
+    }
+    assert!(applied > 40, "only {applied} learner × setting pairs applied");
+    // The refusals that depend on the data: dense GP-PTR takes no batch, state ML-PTR no image size.
+    assert_eq!(refused_by_mode, vec!["gp-ptr --batch".to_string(), "ml-ptr --image-size".to_string()]);
+}
+
+#[test]
+fn batch_applies_to_gp_ptr_once_inducing_points_are_chosen() {
+    let demos = state_demos();
+    let data = FitData::new(&demos);
+    let entry = catalogue::learner("gp-ptr").unwrap();
+    let o = Overrides { inducing: Some(5), batch: Some(9), max_iterations: Some(17), ..Overrides::default() };
+    let toml = (entry.resolve)(None, &o, &data).unwrap();
+    let value: toml::Table = toml.parse().unwrap();
+    assert_eq!(value["inference"].as_str(), Some("inducing"));
+    assert_eq!(value["sparse"]["batch"].as_integer(), Some(9));
+    assert_eq!(value["sparse"]["max_iterations"].as_integer(), Some(17));
+    // The dense cap is not the one used, so it keeps its default.
+    assert_eq!(value["advi"]["max_iterations"].as_integer(), Some(10_000));
+}
+
+#[test]
+fn config_sections_a_mode_does_not_read_are_refused() {
+    let states = state_demos();
+    let images = image_demos();
+    let refused = |learner: &str, text: &str, o: &Overrides, demos: &Demonstrations, section: &str| {
+        let entry = catalogue::learner(learner).unwrap();
+        let msg = (entry.resolve)(Some(text), o, &FitData::new(demos)).unwrap_err().to_string();
+        assert!(msg.contains(&format!("[{section}]")), "{learner}: {msg}");
+    };
+    let inducing = Overrides { inducing: Some(5), ..Overrides::default() };
+    refused("gp-ptr", "[advi]\nlearning_rate = 0.1\n", &inducing, &states, "advi");
+    refused("gp-ptr", "[sparse]\nbatch = 32\n", &Overrides::default(), &states, "sparse");
+    // The neural sections must be complete: start from a resolved config and change one key.
+    let edited = |learner: &str, demos: &Demonstrations, section: &str, key: &str, value: toml::Value| {
+        let entry = catalogue::learner(learner).unwrap();
+        let text = (entry.resolve)(None, &Overrides::default(), &FitData::new(demos)).unwrap();
+        let mut table: toml::Table = text.parse().unwrap();
+        table[section].as_table_mut().unwrap().insert(key.into(), value);
+        toml::to_string(&table).unwrap()
+    };
+    let ml_ptr_states = edited("ml-ptr", &states, "images", "epochs", toml::Value::Integer(3));
+    refused("ml-ptr", &ml_ptr_states, &Overrides::default(), &states, "images");
+    let ml_ptr_images = edited("ml-ptr", &images, "states", "epochs", toml::Value::Integer(3));
+    refused("ml-ptr", &ml_ptr_images, &Overrides::default(), &images, "states");
+    let ltr_vae = edited("gp-ltr-vae", &images, "trex", "epochs", toml::Value::Integer(3));
+    refused("gp-ltr-vae", &ltr_vae, &Overrides::default(), &images, "trex");
+    // The same keys are fine where they are read.
+    let entry = catalogue::learner("gp-ptr").unwrap();
+    (entry.resolve)(Some("[sparse]\nbatch = 32\n"), &inducing, &FitData::new(&states)).unwrap();
+    // A resolved config.toml is accepted as it stands.
+    for entry in LEARNERS.iter().filter(|e| !image_only(e)) {
+        let data = FitData::new(&states);
+        let toml = (entry.resolve)(None, &Overrides::default(), &data).unwrap();
+        assert_eq!((entry.resolve)(Some(&toml), &Overrides::default(), &data).unwrap(), toml, "{}", entry.name);
+    }
+}
+
+#[test]
+fn one_fit_entry_point_fits_saves_and_loads_a_baseline_and_gp_ptr() {
+    let demos = state_demos();
+    let data = FitData::new(&demos);
+    let x = demos.stacked_obs();
+    let dir = tempfile::tempdir().unwrap();
+    for (name, text) in [("gp-ptr", Some("[advi]\nmax_iterations = 200\n")), ("gp-ltr", None)] {
+        let entry = catalogue::learner(name).unwrap();
+        let a = entry.fit(text, &Overrides::default(), &data, 3, &mut Run::silent()).unwrap();
+        let b = entry.fit(text, &Overrides::default(), &data, 3, &mut Run::silent()).unwrap();
+        let (ma, _) = a.model.reward_moments(x.view()).unwrap();
+        assert_eq!(ma, b.model.reward_moments(x.view()).unwrap().0, "{name}: same seed, same model");
+        // Later frames of the first demonstration score higher.
+        assert!(ma[7] > ma[0], "{name}: {ma}");
+        let path = dir.path().join(name);
+        a.model.save(&path, Some(3)).unwrap();
+        let loaded = SavedModel::load(&path).unwrap();
+        assert_eq!(loaded.learner(), name);
+        assert_eq!(loaded.reward_moments(x.view()).unwrap().0, ma);
+    }
+    // Settings the learner does not use are refused by the same entry point.
+    let entry = catalogue::learner("gp-ltr").unwrap();
+    let o = Overrides { pairs: Some(5), ..Overrides::default() };
+    let msg = entry.fit(None, &o, &data, 0, &mut Run::silent()).unwrap_err().to_string();
+    assert!(msg.contains("--pairs does not apply to gp-ltr"), "{msg}");
+}
