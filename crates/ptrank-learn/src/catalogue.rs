@@ -354,12 +354,17 @@ pub trait Resolve: Sized + Serialize + DeserializeOwned + Default {
     fn apply(&mut self, overrides: &Overrides, data: &FitData<'_>) -> Result<()>;
 }
 
+/// Parses a configuration from TOML (missing keys take their defaults), or takes the defaults.
+pub fn parse<C: DeserializeOwned + Default>(text: Option<&str>) -> Result<C> {
+    match text {
+        Some(t) => toml::from_str(t).map_err(|e| Error::InvalidConfig(e.message().replace('\n', " "))),
+        None => Ok(C::default()),
+    }
+}
+
 /// Parses `text` (or takes the defaults) and applies `overrides`.
 pub fn resolve<C: Resolve>(text: Option<&str>, overrides: &Overrides, data: &FitData<'_>) -> Result<C> {
-    let mut config = match text {
-        Some(t) => toml::from_str(t).map_err(|e| Error::InvalidConfig(e.message().replace('\n', " ")))?,
-        None => C::default(),
-    };
+    let mut config: C = parse(text)?;
     config.apply(overrides, data)?;
     Ok(config)
 }
@@ -382,7 +387,7 @@ pub fn fit_plain<C, M>(
     overrides: &Overrides,
     data: &FitData<'_>,
     seed: u64,
-    wrap: impl FnOnce(C::Model, &C, &Demonstrations) -> M,
+    wrap: impl FnOnce(C::Model, &C, &Demonstrations) -> Result<M>,
 ) -> Result<Fitted>
 where
     C: Resolve + RewardLearner,
@@ -392,14 +397,14 @@ where
     let mut rng = rng_from_seed(seed);
     let start = Instant::now();
     let model = config.fit(data.demos, &mut rng)?;
-    let model = SavedModel::from(wrap(model, &config, data.demos));
-    let summary = vec![format!(
-        "fitted {learner} on {} demonstrations ({} frames) in {:.2}s",
-        data.demos.len(),
-        data.demos.total_frames(),
-        start.elapsed().as_secs_f64()
-    )];
+    let model = SavedModel::from(wrap(model, &config, data.demos)?);
+    let summary = vec![fitted_line(learner, data.demos, start.elapsed().as_secs_f64())];
     Ok(Fitted { model, config_toml: to_toml(&config)?, summary, notes: Vec::new(), stopped_early: false })
+}
+
+/// The first line the CLI prints after a fit.
+pub fn fitted_line(learner: &str, demos: &Demonstrations, seconds: f64) -> String {
+    format!("fitted {learner} on {} demonstrations ({} frames) in {seconds:.2}s", demos.len(), demos.total_frames())
 }
 
 /// An error when `section` of the configuration differs from its default: keys the chosen mode

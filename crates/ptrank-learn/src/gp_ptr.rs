@@ -164,12 +164,7 @@ impl GpPtrConfig {
             .collect();
         let rows: Vec<(usize, usize, bool)> =
             comparisons.iter().map(|c| (offsets[c.demo] + c.t1, offsets[c.demo] + c.t2, c.g)).collect();
-        let unique = ptrank_gp::ptr::merge_duplicates(states.view()).0.len();
-        let inducing = match self.inference {
-            Inference::Dense => false,
-            Inference::Inducing => true,
-            Inference::Auto => unique > DENSE_STATE_LIMIT,
-        };
+        let inducing = self.inducing_for(|| ptrank_gp::ptr::merge_duplicates(states.view()).0.len());
         let report = |n: usize, trace: &[f64], converged: bool, log_l: f64, inducing_points: Option<usize>| {
             let tail = &trace[trace.len().saturating_sub(100)..];
             FitReport {
@@ -209,14 +204,20 @@ impl RewardLearner for GpPtrConfig {
 impl GpPtrConfig {
     /// Whether a fit on `demos` uses inducing points.
     pub fn uses_inducing(&self, demos: &Demonstrations) -> Result<bool> {
-        Ok(match self.inference {
+        if self.inference != Inference::Auto {
+            return Ok(self.inducing_for(|| 0));
+        }
+        let states = IdentityEncoder.encode(demos.stacked_obs().view())?;
+        Ok(self.inducing_for(|| ptrank_gp::ptr::merge_duplicates(states.view()).0.len()))
+    }
+
+    /// The mode [`GpPtrConfig::inference`] picks, counting the unique states only for `Auto`.
+    fn inducing_for(&self, unique_states: impl FnOnce() -> usize) -> bool {
+        match self.inference {
             Inference::Dense => false,
             Inference::Inducing => true,
-            Inference::Auto => {
-                let states = IdentityEncoder.encode(demos.stacked_obs().view())?;
-                ptrank_gp::ptr::merge_duplicates(states.view()).0.len() > DENSE_STATE_LIMIT
-            }
-        })
+            Inference::Auto => unique_states() > DENSE_STATE_LIMIT,
+        }
     }
 }
 

@@ -11,6 +11,7 @@
 //!   ([`crate::maxent_sampled`]), a GP or a network reward on the latent.
 
 use std::path::Path;
+use std::time::Instant;
 
 use ndarray::{Array1, Array2, ArrayView2, Axis, Ix2};
 use ptrank_core::{Demonstrations, Error, Result, RewardModel, Trajectory, UncertainReward, rng_from_seed};
@@ -18,7 +19,8 @@ use rand::Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::catalogue::{
-    FitData, Fitted, LearnedModel, LearnerEntry, Overrides, Run, SavedModel, Setting, refuse_unused, to_toml,
+    FitData, Fitted, LearnedModel, LearnerEntry, Overrides, Run, SavedModel, Setting, fitted_line, parse,
+    refuse_unused, to_toml,
 };
 use crate::encoder::Encoder;
 use crate::ltr::{gp_ltr_from_files, gp_ltr_to_files};
@@ -164,10 +166,7 @@ latent_entry!(
 /// the training settings to the VAE trained first. Sections of the other latent rewards, and the
 /// VAE's when an encoder is given, are refused unless they are at their defaults.
 fn resolve_latent(kind: LatentKind, text: Option<&str>, o: &Overrides, data: &FitData<'_>) -> Result<LatentConfig> {
-    let mut c: LatentConfig = match text {
-        Some(t) => toml::from_str(t).map_err(|e| Error::InvalidConfig(e.message().replace('\n', " ")))?,
-        None => LatentConfig::default(),
-    };
+    let mut c: LatentConfig = parse(text)?;
     let d = LatentConfig::default();
     let name = kind.learner();
     let why = format!("{name} does not read them");
@@ -227,10 +226,9 @@ fn fit_latent(
             kind.learner()
         )));
     }
-    let demos = data.demos;
-    let m = c.fit_run(kind, demos, data.encoder.cloned(), &mut rng_from_seed(seed), run)?;
-    let summary =
-        vec![format!("fitted {} on {} demonstrations ({} frames)", kind.learner(), demos.len(), demos.total_frames())];
+    let start = Instant::now();
+    let m = c.fit_run(kind, data.demos, data.encoder.cloned(), &mut rng_from_seed(seed), run)?;
+    let summary = vec![fitted_line(kind.learner(), data.demos, start.elapsed().as_secs_f64())];
     Ok(Fitted { model: m.into(), config_toml: to_toml(&c)?, summary, notes: Vec::new(), stopped_early: false })
 }
 

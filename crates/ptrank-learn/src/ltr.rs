@@ -36,9 +36,8 @@ impl Resolve for GpLtrConfig {
 }
 
 fn fit_entry(text: Option<&str>, o: &Overrides, data: &FitData<'_>, seed: u64, _: &mut Run<'_>) -> Result<Fitted> {
-    fit_plain::<GpLtrConfig, _>(LEARNER, text, o, data, seed, |m, _, demos| SavedGpLtr {
-        model: m,
-        obs_shape: demos.obs_shape().to_vec(),
+    fit_plain::<GpLtrConfig, _>(LEARNER, text, o, data, seed, |m, _, demos| {
+        Ok(SavedGpLtr { model: m, obs_shape: demos.obs_shape().to_vec() })
     })
 }
 

@@ -60,10 +60,8 @@ impl Resolve for GpMeIrlConfig {
 }
 
 fn fit_entry(text: Option<&str>, o: &Overrides, data: &FitData<'_>, seed: u64, _: &mut Run<'_>) -> Result<Fitted> {
-    fit_plain::<GpMeIrlConfig, _>(LEARNER, text, o, data, seed, |model, config, demos| SavedGpMeIrl {
-        model,
-        config: config.clone(),
-        obs_shape: demos.obs_shape().to_vec(),
+    fit_plain::<GpMeIrlConfig, _>(LEARNER, text, o, data, seed, |model, config, demos| {
+        Ok(SavedGpMeIrl { model, config: config.clone(), obs_shape: demos.obs_shape().to_vec() })
     })
 }
 

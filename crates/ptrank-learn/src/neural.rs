@@ -22,8 +22,8 @@ use rand::Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::catalogue::{
-    FitData, Fitted, LearnedModel, LearnerEntry, Overrides, Resolve, Run, SavedModel, Setting, refuse_unused, resolve,
-    resolve_toml, to_toml, zero_variance,
+    FitData, Fitted, LearnedModel, LearnerEntry, Overrides, Resolve, Run, SavedModel, Setting, fitted_line,
+    refuse_unused, resolve, resolve_toml, to_toml, zero_variance,
 };
 use crate::encoder::Encoder;
 use crate::model_file::{ArrayStore, MANIFEST, Manifest, WEIGHTS, manifest, to_json};
@@ -173,13 +173,7 @@ fn neural_fitted(model: NeuralModel, config_toml: String, demos: &Demonstrations
     let r = model.report().clone();
     let loss = r.final_loss.map_or("n/a".to_string(), |l| format!("{l:.4}"));
     let mut summary = vec![
-        format!(
-            "fitted {} on {} demonstrations ({} frames) in {:.2}s",
-            model.learner(),
-            demos.len(),
-            demos.total_frames(),
-            r.seconds
-        ),
+        fitted_line(model.learner(), demos, r.seconds),
         format!("{} training items; steps {}/{}; last epoch loss {loss}", r.items, r.steps, r.total_steps),
     ];
     if r.stopped_early {
@@ -191,11 +185,23 @@ fn neural_fitted(model: NeuralModel, config_toml: String, demos: &Demonstrations
     Fitted { model: model.into(), config_toml, summary, notes: Vec::new(), stopped_early: r.stopped_early }
 }
 
-fn fit_ml_ptr(text: Option<&str>, o: &Overrides, data: &FitData<'_>, seed: u64, run: &mut Run<'_>) -> Result<Fitted> {
+/// Resolves `C`, trains with `train` on a stream seeded by `seed`, and reports.
+fn fit_neural<C: Resolve>(
+    text: Option<&str>,
+    o: &Overrides,
+    data: &FitData<'_>,
+    seed: u64,
+    run: &mut Run<'_>,
+    train: impl FnOnce(&C, &mut dyn Rng, &mut Run<'_>) -> Result<NeuralModel>,
+) -> Result<Fitted> {
     check_run(run)?;
-    let c: MlPtrConfig = resolve(text, o, data)?;
-    let m = c.fit_run(data.demos, data.comparisons, &mut rng_from_seed(seed), run)?;
+    let c: C = resolve(text, o, data)?;
+    let m = train(&c, &mut rng_from_seed(seed), run)?;
     Ok(neural_fitted(m, to_toml(&c)?, data.demos, run))
+}
+
+fn fit_ml_ptr(text: Option<&str>, o: &Overrides, data: &FitData<'_>, seed: u64, run: &mut Run<'_>) -> Result<Fitted> {
+    fit_neural(text, o, data, seed, run, |c: &MlPtrConfig, rng, run| c.fit_run(data.demos, data.comparisons, rng, run))
 }
 
 fn fit_ml_ptr_vae(
@@ -205,17 +211,13 @@ fn fit_ml_ptr_vae(
     seed: u64,
     run: &mut Run<'_>,
 ) -> Result<Fitted> {
-    check_run(run)?;
-    let c: MlPtrVaeConfig = resolve(text, o, data)?;
-    let m = c.fit_run(data.demos, data.comparisons, &mut rng_from_seed(seed), run)?;
-    Ok(neural_fitted(m, to_toml(&c)?, data.demos, run))
+    fit_neural(text, o, data, seed, run, |c: &MlPtrVaeConfig, rng, run| {
+        c.fit_run(data.demos, data.comparisons, rng, run)
+    })
 }
 
 fn fit_vae(text: Option<&str>, o: &Overrides, data: &FitData<'_>, seed: u64, run: &mut Run<'_>) -> Result<Fitted> {
-    check_run(run)?;
-    let c: VaeConfig = resolve(text, o, data)?;
-    let m = c.fit_run(data.demos, &mut rng_from_seed(seed), run)?;
-    Ok(neural_fitted(m, to_toml(&c)?, data.demos, run))
+    fit_neural(text, o, data, seed, run, |c: &VaeConfig, rng, run| c.fit_run(data.demos, rng, run))
 }
 
 fn load_ml_ptr(m: &Manifest, store: ArrayStore, dir: &Path) -> Result<SavedModel> {

@@ -72,8 +72,8 @@ pub struct SavedTrex {
 
 impl SavedTrex {
     /// A model of `learner` fitted with `config`.
-    pub fn new<C: Serialize>(learner: &'static str, model: Trex, config: &C) -> Self {
-        Self { model, learner, config: serde_json::to_value(config).unwrap_or(serde_json::Value::Null) }
+    pub fn new<C: Serialize>(learner: &'static str, model: Trex, config: &C) -> Result<Self> {
+        Ok(Self { model, learner, config: to_json(config)? })
     }
 }
 
