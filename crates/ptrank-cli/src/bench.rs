@@ -20,7 +20,11 @@ use rand::{Rng, RngExt};
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
-use crate::bench_report::peak_rss_mib;
+pub mod control;
+pub mod neural;
+pub mod report;
+
+use report::peak_rss_mib;
 
 /// Benchmarks.
 #[derive(Debug, Subcommand)]
@@ -28,17 +32,18 @@ pub enum BenchCommand {
     /// Time and memory of one GP-PTR fit on N synthetic states.
     GpPtr(GpPtrBenchArgs),
     /// Time and memory of one inducing-point GP-PTR fit on N synthetic latent states.
-    GpPtrSparse(SparseBenchArgs),
+    #[command(alias = "gp-ptr-sparse")]
+    GpPtrInducing(InducingBenchArgs),
     /// Compare a `bench gp-ptr` output folder with a PyMC output folder.
     Compare(CompareArgs),
     /// Seconds per ML-PTR-VAE training step (the paper's conv VAE + reward head).
-    MlPtrVae(crate::bench_neural::MlPtrVaeBenchArgs),
+    MlPtrVae(neural::MlPtrVaeBenchArgs),
     /// Seconds for ML-PTR training steps on state vectors (the RewardNet).
-    MlPtr(crate::bench_neural::MlPtrBenchArgs),
+    MlPtr(neural::MlPtrBenchArgs),
     /// Images per second of the ultrasound phantom's renderer.
-    Phantom(crate::bench_neural::PhantomBenchArgs),
+    Phantom(neural::PhantomBenchArgs),
     /// Env steps per second of the control tasks and PPO training steps per second.
-    Control(crate::control::ControlBenchArgs),
+    Control(control::ControlBenchArgs),
 }
 
 /// Arguments of `bench gp-ptr`.
@@ -70,9 +75,9 @@ pub struct GpPtrBenchArgs {
     pub out: PathBuf,
 }
 
-/// Arguments of `bench gp-ptr-sparse`.
+/// Arguments of `bench gp-ptr-inducing`.
 #[derive(Debug, Args)]
-pub struct SparseBenchArgs {
+pub struct InducingBenchArgs {
     /// Number of (distinct) states.
     #[arg(long)]
     pub n: usize,
@@ -162,9 +167,9 @@ pub fn synthetic_latent(
     Ok((Demonstrations::new(trajs)?, truth))
 }
 
-/// What `bench gp-ptr-sparse` measured.
+/// What `bench gp-ptr-inducing` measured.
 #[derive(Debug, Serialize)]
-struct SparseTiming {
+struct InducingTiming {
     n_states: usize,
     dim: usize,
     inducing: usize,
@@ -181,19 +186,19 @@ struct SparseTiming {
     spearman_vs_dense: Option<f64>,
 }
 
-fn run_sparse(args: &SparseBenchArgs) -> Result<()> {
+fn run_inducing(args: &InducingBenchArgs) -> Result<()> {
     let mut rng = rng_from_seed(args.seed);
     let (demos, truth) = synthetic_latent(args.n, args.demos, args.dim, &mut rng)?;
-    let sampler = PairSampler { pairs: Some(args.pairs_per_state * args.n), ..PairSampler::default() };
+    let sampler = PairSampler { count: Some(args.pairs_per_state * args.n), ..PairSampler::default() };
     let comparisons = sampler.sample(&demos, &mut rng)?;
     let mut config = GpPtrConfig { inference: ptrank_learn::gp_ptr::Inference::Inducing, ..GpPtrConfig::default() };
-    config.sparse.inducing = args.inducing;
-    config.sparse.batch = args.batch;
+    config.inducing.points = args.inducing;
+    config.inducing.batch = args.batch;
     if let Some(it) = args.max_iterations {
-        config.sparse.max_iterations = it;
+        config.inducing.max_iterations = it;
     }
     if let Some(t) = args.tolerance {
-        config.sparse.tolerance = t;
+        config.inducing.tolerance = t;
     }
     let start = Instant::now();
     let model = config.fit_comparisons(&demos, &comparisons, &mut rng, &mut ptrank_core::Silent)?;
@@ -214,7 +219,7 @@ fn run_sparse(args: &SparseBenchArgs) -> Result<()> {
         (None, None)
     };
     let r = model.report();
-    let timing = SparseTiming {
+    let timing = InducingTiming {
         n_states: r.unique_states,
         dim: args.dim,
         inducing: r.inducing_points.unwrap_or(0),
@@ -328,7 +333,7 @@ fn write_text(path: &Path, text: &str) -> Result<()> {
 fn run_gp_ptr(args: &GpPtrBenchArgs) -> Result<()> {
     let mut rng = rng_from_seed(args.seed);
     let demos = synthetic_exploratory(args.n, args.demos, &mut rng)?;
-    let sampler = PairSampler { pairs: Some(args.pairs_per_state * args.n), ..PairSampler::default() };
+    let sampler = PairSampler { count: Some(args.pairs_per_state * args.n), ..PairSampler::default() };
     let comparisons = sampler.sample(&demos, &mut rng)?;
     std::fs::create_dir_all(&args.out).with_context(|| format!("{}: cannot create", args.out.display()))?;
     let states = demos.stacked_obs();
@@ -466,11 +471,11 @@ fn read_pymc_timing(dir: &Path) -> Result<serde_json::Value> {
 pub fn run(cmd: &BenchCommand) -> Result<()> {
     match cmd {
         BenchCommand::GpPtr(a) => run_gp_ptr(a),
-        BenchCommand::GpPtrSparse(a) => run_sparse(a),
+        BenchCommand::GpPtrInducing(a) => run_inducing(a),
         BenchCommand::Compare(a) => run_compare(a),
-        BenchCommand::MlPtrVae(a) => crate::bench_neural::run_ml_ptr_vae(a),
-        BenchCommand::MlPtr(a) => crate::bench_neural::run_ml_ptr(a),
-        BenchCommand::Phantom(a) => crate::bench_neural::run_phantom(a),
-        BenchCommand::Control(a) => crate::control::run_bench_control(a),
+        BenchCommand::MlPtrVae(a) => neural::run_ml_ptr_vae(a),
+        BenchCommand::MlPtr(a) => neural::run_ml_ptr(a),
+        BenchCommand::Phantom(a) => neural::run_phantom(a),
+        BenchCommand::Control(a) => control::run(a),
     }
 }

@@ -15,7 +15,7 @@ use ptrank_core::metrics::{kendall_tau_b, spearman_rho};
 use ptrank_core::{Demonstrations, RewardLearner, RewardModel, Trajectory, UncertainReward, rng_from_seed};
 use ptrank_envs::GridWorld;
 use ptrank_learn::{GpLtrConfig, GpPtrConfig, SavedModel};
-use ptrank_policy::GpMpcExplorer;
+use ptrank_plan::GpMpcExplorer;
 
 use crate::progress::BarObserver;
 use ptrank_experiments::plot::{Panel, grid_panels};

@@ -1,18 +1,18 @@
 //! `ptrank`: learn rewards from exploratory demonstrations by probabilistic temporal ranking.
 
+mod args;
 mod bench;
-mod bench_neural;
-mod bench_report;
 mod config_file;
-mod control;
 mod demo;
+mod evaluate;
 mod fit;
 mod predict;
 mod progress;
 mod rate;
 mod reproduce;
 mod saliency;
-mod ultrasound;
+mod scan;
+mod simulate;
 
 use std::process::ExitCode;
 
@@ -36,7 +36,7 @@ enum Command {
     /// Predict rewards (mean and standard deviation) for every frame.
     Predict(predict::PredictArgs),
     /// Kendall τ-b and Spearman ρ of predicted rewards against ground truth.
-    Evaluate(predict::EvaluateArgs),
+    Evaluate(evaluate::EvaluateArgs),
     /// Gradient-of-reward saliency maps over the frames, as PNG (image reward nets).
     Saliency(saliency::SaliencyArgs),
     /// Turn pairwise image comparisons into ratings (a Bayesian pairwise ranking model).
@@ -44,9 +44,9 @@ enum Command {
     /// Simulators: demonstrations on the ultrasound phantom (exploratory scans) or a control task
     /// (Pendulum, Acrobot, Hopper, HalfCheetah, Ant: a PPO expert's episodes).
     #[command(subcommand)]
-    Simulate(ultrasound::SimulateCommand),
+    Simulate(simulate::SimulateCommand),
     /// One BO-UCB scanning trial of a reward model on a simulated phantom.
-    Scan(ultrasound::ScanArgs),
+    Scan(scan::ScanArgs),
     /// The built-in example: grid world, exploratory demonstrations, GP-PTR, figure.
     Demo(demo::DemoArgs),
     /// The paper's studies: grid-world tables and sweeps (Tables 1–2, Figs. 7–8), the ultrasound
@@ -62,12 +62,12 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match &cli.command {
         Command::Fit(a) => fit::run(a),
-        Command::Predict(a) => predict::run_predict(a),
-        Command::Evaluate(a) => predict::run_evaluate(a),
+        Command::Predict(a) => predict::run(a),
+        Command::Evaluate(a) => evaluate::run(a),
         Command::Saliency(a) => saliency::run(a),
         Command::Rate(a) => rate::run(a),
-        Command::Simulate(c) => ultrasound::run_simulate(c),
-        Command::Scan(a) => ultrasound::run_scan(a),
+        Command::Simulate(c) => simulate::run(c),
+        Command::Scan(a) => scan::run(a),
         Command::Demo(a) => demo::run(a),
         Command::Reproduce(r) => reproduce::run(r),
         Command::Bench(b) => bench::run(b),

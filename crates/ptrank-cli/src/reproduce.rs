@@ -1,16 +1,17 @@
-//! `ptrank reproduce`: the paper's studies from the command line.
+//! `ptrank reproduce`: the paper's studies from the command line; the grid-world commands here,
+//! the others in [`ultrasound`] and [`control`].
 
-use std::path::{Path, PathBuf};
+pub mod control;
+pub mod ultrasound;
+
+use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
-use ptrank_experiments::gridworld::{
-    DemoRow, Demonstrator, EnvOutcome, GridStudy, Method, ResultRow, SweepBy, demo_rows, read_demo_rows, read_results,
-    rows, summary, sweep_curves, sweep_table, write_csv, write_results,
-};
-use ptrank_experiments::plot::{Panel, Series, grid_panels, line_plot};
+use ptrank_experiments::gridworld::report::{read_shards, write_merged, write_study, write_sweep};
+use ptrank_experiments::gridworld::{Demonstrator, GridStudy, SweepBy};
 
 /// The studies.
 #[derive(Debug, Subcommand)]
@@ -22,9 +23,9 @@ pub enum ReproduceCommand {
     /// Combine the `results.csv` of shards (same study, disjoint environments) into one summary.
     Merge(MergeArgs),
     /// Figs. 10–13: reward agreement with ratings and BO scanning trials on the simulated phantom.
-    Ultrasound(crate::ultrasound::UltrasoundArgs),
+    Ultrasound(ultrasound::UltrasoundArgs),
     /// Table 3: a PPO expert's demonstrations → ML-PTR / GAIL / AIRL → PPO on the learned reward.
-    Control(crate::control::ControlArgs),
+    Control(control::ControlArgs),
 }
 
 /// Demonstrators on the command line.
@@ -41,6 +42,42 @@ impl From<DemosArg> for Demonstrator {
         match d {
             DemosArg::Optimal => Demonstrator::Optimal,
             DemosArg::Exploratory => Demonstrator::Exploratory,
+        }
+    }
+}
+
+/// Settings shared by `reproduce ultrasound` and `reproduce control`.
+#[derive(Debug, Args)]
+pub struct QuickStudyArgs {
+    /// A CI-sized run (a minute or less): checks the pipeline, not the numbers.
+    #[arg(long)]
+    pub quick: bool,
+    /// Seed of everything.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// A TOML file with the study's settings (see `config.toml` in an output folder).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Output folder (written atomically).
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+impl QuickStudyArgs {
+    /// The study: read from `--config`, or `quick()` with `--quick`, or `full()`. `--quick` and
+    /// `--config` exclude each other (a config holds every setting).
+    pub fn study<T: serde::de::DeserializeOwned>(
+        &self,
+        quick: impl FnOnce() -> T,
+        full: impl FnOnce() -> T,
+    ) -> Result<T> {
+        match (&self.config, self.quick) {
+            (Some(_), true) => bail!(
+                "--quick and --config exclude each other (a config holds every setting; see `config.toml` of a --quick run)"
+            ),
+            (Some(p), false) => crate::config_file::read_toml(p),
+            (None, true) => Ok(quick()),
+            (None, false) => Ok(full()),
         }
     }
 }
@@ -83,7 +120,7 @@ pub struct GridworldArgs {
 }
 
 /// What the sweep varies.
-#[derive(Debug, Clone, Copy, ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum SweepArg {
     /// Demonstration length (Fig. 7): 100 demonstrations sorted by length, subsets of 10.
     Length,
@@ -97,9 +134,10 @@ pub struct SweepArgs {
     /// What to vary.
     #[arg(long, value_enum)]
     pub by: SweepArg,
-    /// Numbers of demonstrations for `--by count`, comma-separated.
-    #[arg(long, value_delimiter = ',', default_value = "1,2,3,5,8,10,15,20")]
-    pub counts: Vec<usize>,
+    /// Numbers of demonstrations for `--by count`, comma-separated (default
+    /// 1,2,3,5,8,10,15,20).
+    #[arg(long, value_delimiter = ',')]
+    pub counts: Option<Vec<usize>>,
     /// Shared settings (default here: 10 environments, 100 trials, exploratory demonstrations).
     #[command(flatten)]
     pub study: StudyArgs,
@@ -132,26 +170,8 @@ pub fn run(cmd: &ReproduceCommand) -> Result<()> {
         ReproduceCommand::Gridworld(a) => run_gridworld(a),
         ReproduceCommand::GridworldSweep(a) => run_sweep(a),
         ReproduceCommand::Merge(a) => run_merge(a),
-        ReproduceCommand::Ultrasound(a) => crate::ultrasound::run_reproduce(a),
-        ReproduceCommand::Control(a) => crate::control::run_reproduce_control(a),
-    }
-}
-
-/// Fills a fresh temporary folder and renames it over `out`: a failed run leaves no partial
-/// (or stale) output behind.
-fn write_folder(out: &Path, fill: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
-    let mut failure = None;
-    let result = ptrank_core::io::write_dir_atomically(out, |tmp| {
-        fill(tmp).map_err(|e| {
-            let msg = format!("{e:#}");
-            failure = Some(e);
-            ptrank_core::Error::InvalidData(msg)
-        })
-    });
-    match (result, failure) {
-        (_, Some(e)) => Err(e),
-        (Err(e), None) => Err(e.into()),
-        (Ok(()), None) => Ok(()),
+        ReproduceCommand::Ultrasound(a) => ultrasound::run(a),
+        ReproduceCommand::Control(a) => control::run(a),
     }
 }
 
@@ -187,17 +207,6 @@ fn bar(label: &str, total: usize) -> ProgressBar {
     bar
 }
 
-fn write_text(path: &Path, text: &str) -> Result<()> {
-    ptrank_core::io::write_file_atomically(path, |w| {
-        w.write_all(text.as_bytes()).map_err(|e| ptrank_core::Error::io(path, e))
-    })?;
-    Ok(())
-}
-
-fn config_text(study: &GridStudy, seed: u64) -> Result<String> {
-    Ok(format!("# ptrank {} — seed {seed}\n{}", env!("CARGO_PKG_VERSION"), toml::to_string(study)?))
-}
-
 fn run_gridworld(args: &GridworldArgs) -> Result<()> {
     let mut study = study_from(&args.study, Some(args.demonstrator.into()))?;
     if let Some(k) = args.demos_per_env {
@@ -211,8 +220,6 @@ fn run_gridworld(args: &GridworldArgs) -> Result<()> {
     let outcomes = study.run(args.study.seed, shard, &|| pb.inc(1))?;
     pb.finish_and_clear();
     let secs = start.elapsed().as_secs_f64();
-    let rows = rows(&outcomes);
-    let demos = demo_rows(&outcomes);
     let header = format!(
         "# Grid world, {} demonstrations (seed {}, shard {}/{}, {secs:.0} s)",
         study.demonstrator.name(),
@@ -220,50 +227,14 @@ fn run_gridworld(args: &GridworldArgs) -> Result<()> {
         shard.0,
         shard.1
     );
-    let md = summary(&rows, &demos, study.demonstrator, &header);
     let out = &args.study.out;
-    write_folder(out, |dir| {
-        write_results(&dir.join("results.csv"), &rows)?;
-        write_csv(&dir.join("demos.csv"), &demos)?;
-        write_text(&dir.join("config.toml"), &config_text(&study, args.study.seed)?)?;
-        write_text(&dir.join("summary.md"), &md)?;
-        write_failures(dir, &outcomes)?;
-        for o in outcomes.iter().take(3) {
-            reward_maps(&dir.join(format!("reward_maps_env{}.png", o.env)), o)?;
-        }
-        Ok(())
-    })?;
-    println!("{md}");
+    let written = write_study(out, &study, args.study.seed, &outcomes, &header)?;
+    if written.failed_fits > 0 {
+        eprintln!("{} fits failed (those methods acted on a flat reward there); see failures.txt", written.failed_fits);
+    }
+    println!("{}", written.summary);
     eprintln!("wrote {}/results.csv, summary.md, config.toml and reward maps in {secs:.1}s", out.display());
     Ok(())
-}
-
-fn write_failures(out: &Path, outcomes: &[EnvOutcome]) -> Result<()> {
-    let mut text = String::new();
-    for o in outcomes {
-        for (m, e) in &o.failures {
-            text.push_str(&format!("env {} {}: {e}\n", o.env, m.name()));
-        }
-    }
-    if text.is_empty() {
-        return Ok(());
-    }
-    let path = out.join("failures.txt");
-    let n = text.lines().count();
-    eprintln!("{n} fits failed (those methods acted on a flat reward there); see failures.txt");
-    write_text(&path, &text)
-}
-
-/// Figs. 5–6: ground truth and each learned reward, demonstrations in red.
-fn reward_maps(path: &Path, o: &EnvOutcome) -> Result<()> {
-    let truth: Vec<f64> = o.world.cells().iter().map(|&c| o.world.reward(c)).collect();
-    let mut panels = vec![Panel { title: "ground truth".into(), values: &truth }];
-    for m in [Method::GpMeIrl, Method::GpPtr, Method::GpLtr, Method::Trex, Method::Drex] {
-        if let Some(v) = o.maps.get(&m) {
-            panels.push(Panel { title: m.name().into(), values: v });
-        }
-    }
-    grid_panels(path, o.world.size, &panels, &o.demos, o.world.goal)
 }
 
 fn run_sweep(args: &SweepArgs) -> Result<()> {
@@ -272,9 +243,14 @@ fn run_sweep(args: &SweepArgs) -> Result<()> {
         study.envs = 10;
     }
     study.validate()?;
+    if args.by == SweepArg::Length && args.counts.is_some() {
+        bail!("--counts is for --by count; --by length sweeps 10 subsets of 100 demonstrations sorted by length");
+    }
     let by = match args.by {
         SweepArg::Length => SweepBy::Length { pool: 100, subset: 10 },
-        SweepArg::Count => SweepBy::Count { counts: args.counts.clone() },
+        SweepArg::Count => {
+            SweepBy::Count { counts: args.counts.clone().unwrap_or_else(|| vec![1, 2, 3, 5, 8, 10, 15, 20]) }
+        }
     };
     let out = &args.study.out;
     let pb = bar("sweep", study.envs);
@@ -282,77 +258,18 @@ fn run_sweep(args: &SweepArgs) -> Result<()> {
     let rows = study.sweep(&by, args.study.seed, &|| pb.inc(1))?;
     pb.finish_and_clear();
     let secs = start.elapsed().as_secs_f64();
-    let (x_name, title) = match args.by {
-        SweepArg::Length => ("mean demonstration length (frames)", "Return vs demonstration length"),
-        SweepArg::Count => ("demonstrations", "Return vs number of demonstrations"),
-    };
-    let table = sweep_table(&rows, x_name);
-    let md = format!(
-        "# Grid-world sweep by {} ({} demonstrations, {} environments × {} trials, seed {}, {secs:.0} s)\n\nMean true return ± standard error over environments.\n\n{table}",
-        if matches!(args.by, SweepArg::Length) { "length" } else { "count" },
-        study.demonstrator.name(),
-        study.envs,
-        study.trials,
-        args.study.seed
-    );
-    let series: Vec<Series> = sweep_curves(&rows)
-        .into_iter()
-        .map(|(m, pts)| Series { name: m.name().into(), points: pts.iter().map(|p| (p.0, p.1)).collect() })
-        .collect();
-    write_folder(out, |dir| {
-        write_csv(&dir.join("sweep.csv"), &rows)?;
-        write_text(&dir.join("sweep.md"), &md)?;
-        write_text(&dir.join("config.toml"), &config_text(&study, args.study.seed)?)?;
-        line_plot(&dir.join("sweep.png"), title, x_name, "mean true return", &series)
-    })?;
+    let md = write_sweep(out, &study, args.study.seed, &by, &rows, secs)?;
     println!("{md}");
     eprintln!("wrote {}/sweep.csv, sweep.md, sweep.png in {secs:.1}s", out.display());
     Ok(())
 }
 
 fn run_merge(args: &MergeArgs) -> Result<()> {
-    let mut all: Vec<ResultRow> = Vec::new();
-    let mut demos: Vec<DemoRow> = Vec::new();
-    let mut config: Option<(PathBuf, String)> = None;
-    for d in &args.dirs {
-        let cfg_path = d.join("config.toml");
-        let text =
-            std::fs::read_to_string(&cfg_path).with_context(|| format!("{}: cannot read", cfg_path.display()))?;
-        match &config {
-            None => config = Some((cfg_path.clone(), text)),
-            Some((first, t)) if *t != text => {
-                bail!("{}: a different study from {} (configs or seeds differ)", cfg_path.display(), first.display())
-            }
-            _ => {}
-        }
-        all.extend(read_results(&d.join("results.csv"))?);
-        if d.join("demos.csv").exists() {
-            demos.extend(read_demo_rows(&d.join("demos.csv"))?);
-        }
+    let shards = read_shards(&args.dirs)?;
+    if shards.envs.len() != shards.study.envs {
+        eprintln!("note: {} of the study's {} environments are present", shards.envs.len(), shards.study.envs);
     }
-    let Some((cfg_path, cfg_text)) = config else { bail!("no folders to merge") };
-    let study: GridStudy = toml::from_str(cfg_text.lines().skip(1).collect::<Vec<_>>().join("\n").as_str())
-        .with_context(|| format!("{}: invalid study config", cfg_path.display()))?;
-    all.sort_by(|a, b| (a.env, &a.method, a.trial).cmp(&(b.env, &b.method, b.trial)));
-    if let Some(w) =
-        all.windows(2).find(|w| (w[0].env, &w[0].method, w[0].trial) == (w[1].env, &w[1].method, w[1].trial))
-    {
-        bail!("environment {} {} trial {} appears in more than one shard", w[0].env, w[0].method, w[0].trial);
-    }
-    let envs: std::collections::BTreeSet<usize> = all.iter().map(|r| r.env).collect();
-    if envs.len() != study.envs {
-        eprintln!("note: {} of the study's {} environments are present", envs.len(), study.envs);
-    }
-    demos.sort_by_key(|d| (d.env, d.demo));
-    let header =
-        format!("# Grid world, {} demonstrations (merged from {} shards)", study.demonstrator.name(), args.dirs.len());
-    let md = summary(&all, &demos, study.demonstrator, &header);
-    write_folder(&args.out, |dir| {
-        write_results(&dir.join("results.csv"), &all)?;
-        write_csv(&dir.join("demos.csv"), &demos)?;
-        write_text(&dir.join("config.toml"), &cfg_text)?;
-        write_text(&dir.join("summary.md"), &md)
-    })?;
+    let md = write_merged(&args.out, &shards)?;
     println!("{md}");
     Ok(())
 }

@@ -333,7 +333,7 @@ fn demo_runs_and_writes_its_figure() {
 fn inducing_points_on_request_and_automatically_above_the_dense_limit() {
     let dir = tempfile::tempdir().unwrap();
     let demos = csv_demos(dir.path(), 3, 12);
-    let model = dir.path().join("sparse");
+    let model = dir.path().join("inducing");
     let out = ptrank(&[
         "fit",
         "--demos",
@@ -381,4 +381,28 @@ fn the_readme_config_example_is_accepted() {
         s(&dir.path().join("m")),
     ]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+}
+
+#[test]
+fn study_settings_that_would_be_ignored_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    let cfg = dir.path().join("study.toml");
+    std::fs::write(&cfg, "trials = 1\n").unwrap();
+    assert_refused(
+        &ptrank(&["reproduce", "ultrasound", "--quick", "--config", s(&cfg), "--out", s(&out)]),
+        "exclude each other",
+        &out,
+    );
+    // `trials = 0` is refused later in the same check: a run that got past the checks under test
+    // fails at once instead of running the whole study.
+    std::fs::write(&cfg, "trials = 0\n[scan]\nlower = [0.01, 0.0, 0.0]\n").unwrap();
+    assert_refused(&ptrank(&["reproduce", "ultrasound", "--config", s(&cfg), "--out", s(&out)]), "[scan] lower", &out);
+    std::fs::write(&cfg, "trials = 0\nimage_size = 32\n[vae.vae]\nimage_size = 48\n").unwrap();
+    assert_refused(&ptrank(&["reproduce", "ultrasound", "--config", s(&cfg), "--out", s(&out)]), "[vae.vae]", &out);
+    assert_refused(
+        &ptrank(&["reproduce", "gridworld-sweep", "--by", "length", "--counts", "1,2", "--out", s(&out)]),
+        "--counts is for --by count",
+        &out,
+    );
 }

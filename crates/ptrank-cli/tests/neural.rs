@@ -153,10 +153,12 @@ fn vae_encoder_serves_the_latent_learners() {
         ok(&ptrank(&args));
         let stdout = ok(&ptrank(&["evaluate", "--model", s(&model), "--demos", s(&demos), "--truth", s(&truth)]));
         let rho = pooled_spearman(&stdout);
-        assert!(rho.is_finite(), "{learner}: {stdout}");
-        if learner == "gp-ptr-vae" {
-            assert!(rho > 0.5, "gp-ptr-vae should rank the blob's progress: {stdout}");
-        }
+        // GP-PTR, GP-LTR (reward regressed on time) and servoing (similarity to the final
+        // frames) all rank the blob's progress (ρ ≈ 0.96–0.99 here). T-REX sees only whole
+        // demonstrations ranked by length (shorter is better, the same path each time), so it
+        // learns the order within a demonstration only weakly (ρ ≈ 0.26), but it does learn it.
+        let floor = if learner == "t-rex-vae" { 0.1 } else { 0.8 };
+        assert!(rho > floor, "{learner} should rank the blob's progress (Spearman > {floor}): {stdout}");
     }
 }
 

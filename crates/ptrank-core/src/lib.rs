@@ -12,7 +12,7 @@
 //!
 //! let demo = Trajectory::from_states(array![[0.0f32], [0.5], [1.0]]).unwrap();
 //! let demos = Demonstrations::new(vec![demo]).unwrap();
-//! let pairs = PairSampler { pairs: Some(10), ..Default::default() }
+//! let pairs = PairSampler { count: Some(10), ..Default::default() }
 //!     .sample(&demos, &mut rng_from_seed(0))
 //!     .unwrap();
 //! assert_eq!(pairs.len(), 10);
@@ -26,13 +26,14 @@
 
 pub mod error;
 pub mod io;
+pub mod math;
 pub mod metrics;
 pub mod pairs;
 pub mod traits;
 pub mod trajectory;
 
 pub use error::{Error, Result};
-pub use pairs::{Comparison, Comparisons, PairSampler};
+pub use pairs::{Comparison, Comparisons, PairSampler, RowComparison};
 pub use traits::{Control, Observer, Progress, RewardLearner, RewardModel, Silent, UncertainReward};
 pub use trajectory::{Demonstrations, Trajectory};
 

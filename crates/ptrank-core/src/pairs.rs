@@ -25,6 +25,35 @@ pub struct Comparison {
     pub g: bool,
 }
 
+/// A comparison between two rows of one flat table — frames numbered across all
+/// demonstrations, or unique states — as the learners' objectives consume it: `g` is true when
+/// row `second` is preferred to row `first`. [`Comparison`] is what users give (demonstration
+/// and frame indices); this is the same comparison once the frames are laid out in one table.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct RowComparison {
+    /// Row of the first frame (or state).
+    pub first: usize,
+    /// Row of the second.
+    pub second: usize,
+    /// True when `second` is preferred.
+    pub g: bool,
+}
+
+impl RowComparison {
+    /// `+1` when `second` is preferred, `−1` otherwise: the comparison's reward difference is
+    /// `sign · (r_second − r_first)`.
+    #[inline]
+    pub fn sign(self) -> f64 {
+        if self.g { 1.0 } else { -1.0 }
+    }
+
+    /// The label as a float, `1` when `second` is preferred.
+    #[inline]
+    pub fn label(self) -> f32 {
+        if self.g { 1.0 } else { 0.0 }
+    }
+}
+
 /// A list of comparisons, checked against the demonstrations they refer to.
 #[derive(Debug, Clone, PartialEq, Eq, Default)]
 pub struct Comparisons(Vec<Comparison>);
@@ -134,8 +163,9 @@ pub(crate) fn csv_error(path: &Path, e: csv::Error) -> Error {
 #[serde(deny_unknown_fields, default)]
 pub struct PairSampler {
     /// Total number of comparisons; `None` draws 10 per frame (the paper's ultrasound set used
-    /// ~50 000 pairs for ~5 000 images).
-    pub pairs: Option<usize>,
+    /// ~50 000 pairs for ~5 000 images). `pairs` in model folders written before the rename.
+    #[serde(alias = "pairs")]
+    pub count: Option<usize>,
     /// Smallest allowed `t2 − t1`. With `allow_ties = false` it is at least 1.
     pub min_gap: usize,
     /// Allow `t1 = t2` (labelled 1, as the paper's `t2 ≥ t1` rule reads).
@@ -149,14 +179,14 @@ pub struct PairSampler {
 
 impl Default for PairSampler {
     fn default() -> Self {
-        Self { pairs: None, min_gap: 1, allow_ties: false, swapped: false, balanced: true }
+        Self { count: None, min_gap: 1, allow_ties: false, swapped: false, balanced: true }
     }
 }
 
 impl PairSampler {
     /// Checks the settings against `demos`.
     pub fn validate(&self, demos: &Demonstrations) -> Result<()> {
-        if self.pairs == Some(0) {
+        if self.count == Some(0) {
             return Err(Error::InvalidConfig("the number of pairs must be at least 1".into()));
         }
         let gap = self.effective_gap();
@@ -177,7 +207,7 @@ impl PairSampler {
 
     /// Number of base comparisons per demonstration (before swapping).
     fn counts(&self, demos: &Demonstrations) -> Vec<usize> {
-        let total = self.pairs.unwrap_or(10 * demos.total_frames());
+        let total = self.count.unwrap_or(10 * demos.total_frames());
         let n = demos.len();
         if self.balanced {
             (0..n).map(|i| total / n + usize::from(i < total % n)).collect()
@@ -248,7 +278,7 @@ mod tests {
     #[test]
     fn labels_follow_time_and_gap_holds() {
         let d = demos(&[20, 5]);
-        let s = PairSampler { pairs: Some(400), min_gap: 3, ..Default::default() };
+        let s = PairSampler { count: Some(400), min_gap: 3, ..Default::default() };
         let c = s.sample(&d, &mut rng_from_seed(1)).unwrap();
         assert_eq!(c.len(), 400);
         assert!(c.iter().all(|c| c.g && c.t2 >= c.t1 + 3));
@@ -259,7 +289,7 @@ mod tests {
     #[test]
     fn swapped_pairs_are_labelled_zero() {
         let d = demos(&[10]);
-        let s = PairSampler { pairs: Some(50), swapped: true, ..Default::default() };
+        let s = PairSampler { count: Some(50), swapped: true, ..Default::default() };
         let c = s.sample(&d, &mut rng_from_seed(2)).unwrap();
         assert_eq!(c.len(), 100);
         for w in c.as_slice().chunks(2) {
@@ -270,16 +300,16 @@ mod tests {
     #[test]
     fn ties_only_when_allowed() {
         let d = demos(&[3]);
-        let no_ties = PairSampler { pairs: Some(300), min_gap: 0, ..Default::default() };
+        let no_ties = PairSampler { count: Some(300), min_gap: 0, ..Default::default() };
         assert!(no_ties.sample(&d, &mut rng_from_seed(3)).unwrap().iter().all(|c| c.t1 < c.t2));
-        let ties = PairSampler { pairs: Some(300), min_gap: 0, allow_ties: true, ..Default::default() };
+        let ties = PairSampler { count: Some(300), min_gap: 0, allow_ties: true, ..Default::default() };
         assert!(ties.sample(&d, &mut rng_from_seed(3)).unwrap().iter().any(|c| c.t1 == c.t2));
     }
 
     #[test]
     fn proportional_counts_sum_to_total_and_follow_length() {
         let d = demos(&[30, 10]);
-        let s = PairSampler { pairs: Some(101), balanced: false, ..Default::default() };
+        let s = PairSampler { count: Some(101), balanced: false, ..Default::default() };
         let c = s.sample(&d, &mut rng_from_seed(4)).unwrap();
         assert_eq!(c.len(), 101);
         assert_eq!(c.iter().filter(|c| c.demo == 0).count(), 76);
@@ -291,7 +321,7 @@ mod tests {
         let s = PairSampler::default();
         assert_eq!(s.sample(&d, &mut rng_from_seed(5)).unwrap(), s.sample(&d, &mut rng_from_seed(5)).unwrap());
         assert_ne!(s.sample(&d, &mut rng_from_seed(5)).unwrap(), s.sample(&d, &mut rng_from_seed(6)).unwrap());
-        assert!(PairSampler { pairs: Some(0), ..Default::default() }.validate(&d).is_err());
+        assert!(PairSampler { count: Some(0), ..Default::default() }.validate(&d).is_err());
         assert!(PairSampler { min_gap: 15, ..Default::default() }.validate(&d).is_err());
     }
 

@@ -1,5 +1,6 @@
-//! The environment interface every environment of the workspace implements, and the checker
-//! they all pass (in the spirit of gymnasium's `check_env`): seeded resets are reproducible,
+//! The explicit-state environment interface (the grid world, the pendulum and the acrobot; the
+//! step interface every environment implements is [`crate::ControlEnv`]), and the checker
+//! they pass (in the spirit of gymnasium's `check_env`): seeded resets are reproducible,
 //! observations have the declared width and are finite, rewards are finite, and stepping is a
 //! pure function of state and action.
 

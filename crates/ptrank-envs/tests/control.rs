@@ -9,8 +9,9 @@
 
 use ptrank_core::rng_from_seed;
 use ptrank_envs::acrobot::{Acrobot, AcrobotAction, AcrobotDynamics, AcrobotEpisode, AcrobotState};
+use ptrank_envs::control::{self, Action, ActionSpace, ControlEnv, ScanEpisode, Stepped, check_control_env};
 use ptrank_envs::pendulum::{Pendulum, PendulumEpisode, PendulumState};
-use ptrank_envs::{Environment, check_environment};
+use ptrank_envs::{Environment, GridWorld, PhantomConfig, UltrasoundPhantom, check_environment};
 
 const TOLERANCE: f64 = 1e-9;
 
@@ -256,4 +257,89 @@ fn acrobot_torque_noise_is_drawn_by_the_episode_only() {
         AcrobotEpisode::new(quiet.clone(), state).step(AcrobotAction::PositiveTorque, &mut rng_from_seed(1)),
         quiet.transition(&state, AcrobotAction::PositiveTorque)
     );
+}
+
+#[test]
+fn control_envs_follow_the_contract() {
+    let mut rng = rng_from_seed(5);
+    let cases: [(Box<dyn ControlEnv>, Action, Action, usize); 2] = [
+        (control::pendulum(), Action::Continuous(vec![0.5]), Action::Discrete(0), 200),
+        (control::acrobot(), Action::Discrete(2), Action::Continuous(vec![1.0]), 500),
+    ];
+    for (mut env, good, bad, limit) in cases {
+        env.action_space().validate().unwrap();
+        assert!(env.action_space().contains(&good) && !env.action_space().contains(&bad));
+        let obs = env.reset(&mut rng);
+        assert_eq!(obs.len(), env.obs_dim());
+        assert!(env.step(&bad, &mut rng).is_err());
+        let mut steps = 0;
+        loop {
+            let s = env.step(&good, &mut rng).unwrap();
+            steps += 1;
+            assert_eq!(s.obs.len(), env.obs_dim());
+            assert!(s.obs.iter().all(|v| v.is_finite()) && s.reward.is_finite());
+            if s.terminated || s.truncated {
+                assert!(s.terminated || steps == limit);
+                break;
+            }
+            assert!(steps < limit);
+        }
+    }
+    assert_eq!(control::acrobot().action_space(), ActionSpace::Discrete(3));
+    assert!(control::pendulum().step(&Action::Continuous(vec![f64::NAN]), &mut rng).is_err());
+}
+
+#[test]
+fn every_environment_passes_the_control_checker() {
+    check_control_env(control::pendulum().as_mut(), 1, 200).unwrap();
+    check_control_env(control::acrobot().as_mut(), 2, 500).unwrap();
+    let world = GridWorld::random(6, &mut rng_from_seed(3));
+    check_control_env(&mut Stepped::new(world.clone(), (0, 0), 30), 3, 30).unwrap();
+    check_control_env(
+        &mut Stepped::new(Pendulum::default(), Environment::reset(&Pendulum::default(), &mut rng_from_seed(4)), 50),
+        4,
+        50,
+    )
+    .unwrap();
+    let phantom = UltrasoundPhantom::new(&PhantomConfig { image_size: 24, ..PhantomConfig::default() }, 5).unwrap();
+    check_control_env(&mut ScanEpisode::new(phantom.clone(), 4), 5, 4).unwrap();
+    // The checker fails: an episode longer than the bound it is given.
+    let err = check_control_env(&mut ScanEpisode::new(phantom, 6), 5, 4).unwrap_err();
+    assert!(err.contains("did not end within 4 steps"), "{err}");
+}
+
+#[test]
+fn the_scanner_moves_the_probe_to_the_pose_and_scores_the_frame() {
+    let phantom = UltrasoundPhantom::new(&PhantomConfig { image_size: 24, ..PhantomConfig::default() }, 7).unwrap();
+    let mut env = ScanEpisode::new(phantom.clone(), 3);
+    let mut rng = rng_from_seed(0);
+    env.reset(&mut rng);
+    let [x, y, _] = phantom.target_center();
+    let pose = [x, y, phantom.surface_z() - 0.005];
+    let step = env.step(&Action::Continuous(pose.to_vec()), &mut rng).unwrap();
+    let frame = phantom.render(pose);
+    assert_eq!((step.obs, step.reward), (frame.pixels, frame.quality));
+    assert!(step.reward > 0.3 && !step.truncated);
+    // A pose outside the search volume is clamped to it.
+    let (lo, _) = phantom.search_volume();
+    env.step(&Action::Continuous(vec![-1.0, -1.0, -1.0]), &mut rng).unwrap();
+    assert_eq!(env.pose(), lo);
+    assert!(env.step(&Action::Continuous(pose.to_vec()), &mut rng).unwrap().truncated);
+}
+
+#[test]
+fn a_stepped_grid_world_follows_its_pure_step() {
+    let world = GridWorld::random(5, &mut rng_from_seed(8));
+    let mut env = Stepped::new(world.clone(), (2, 2), 10);
+    let actions = world.actions();
+    let mut rng = rng_from_seed(1);
+    let mut state = (2, 2);
+    for i in [0usize, 1, 2, 3, 1] {
+        let (next, reward, _) = Environment::step(&world, &state, actions[i]);
+        let s = env.step(&Action::Discrete(i), &mut rng).unwrap();
+        assert_eq!((s.obs, s.reward), (Environment::observe(&world, &next), reward));
+        state = next;
+    }
+    assert_eq!(*env.state(), state);
+    assert!(env.step(&Action::Discrete(actions.len()), &mut rng).is_err());
 }

@@ -17,11 +17,11 @@ use std::time::Instant;
 use anyhow::{Context, Result, bail};
 use ndarray::{Array1, Array2};
 use ptrank_core::{Demonstrations, RewardLearner, Silent, Trajectory, rng_from_seed};
+use ptrank_envs::control::{self, ActionSpace, ControlEnv};
 use ptrank_learn::MlPtrConfig;
-use ptrank_learn::adversarial::{AdversarialConfig, AdversarialKind, AdversarialTrainer};
-use ptrank_policy::control_env::{self, ActionSpace, ControlEnv};
-use ptrank_policy::ppo::{LearnLog, NormalizedReward, Ppo, PpoConfig, StateReward};
-use ptrank_policy::{ControlEpisode, record_episodes};
+use ptrank_rl::adversarial::{AdversarialConfig, AdversarialKind, AdversarialTrainer};
+use ptrank_rl::ppo::{LearnLog, NormalizedReward, Ppo, PpoConfig, StateReward};
+use ptrank_rl::{ControlEpisode, record_episodes};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -93,11 +93,27 @@ impl ControlTask {
         }
     }
 
+    /// The task whose [`ControlTask::name`] is `name`.
+    pub fn from_name(name: &str) -> Option<ControlTask> {
+        Self::ALL.into_iter().find(|t| t.name() == name)
+    }
+
+    /// One line on the task, for help texts.
+    pub fn about(self) -> &'static str {
+        match self {
+            ControlTask::Pendulum => "Pendulum-v1: swing up and balance",
+            ControlTask::Acrobot => "Acrobot-v1: swing the tip above the bar",
+            ControlTask::Hopper => "Hopper-v5 (MuJoCo; needs --features mujoco)",
+            ControlTask::HalfCheetah => "HalfCheetah-v5 (MuJoCo; needs --features mujoco)",
+            ControlTask::Ant => "Ant-v5 (MuJoCo; needs --features mujoco)",
+        }
+    }
+
     /// A fresh env of the task.
     pub fn make_env(self) -> Result<Box<dyn ControlEnv>> {
         match self {
-            ControlTask::Pendulum => Ok(control_env::pendulum()),
-            ControlTask::Acrobot => Ok(control_env::acrobot()),
+            ControlTask::Pendulum => Ok(control::pendulum()),
+            ControlTask::Acrobot => Ok(control::acrobot()),
             _ => mujoco_env(self),
         }
     }
@@ -151,7 +167,7 @@ impl ControlTask {
 
 #[cfg(feature = "mujoco")]
 fn mujoco_env(task: ControlTask) -> Result<Box<dyn ControlEnv>> {
-    use ptrank_policy::control_env::mujoco;
+    use ptrank_envs::control::mujoco;
     let env = match task {
         ControlTask::Hopper => mujoco::hopper(),
         ControlTask::HalfCheetah => mujoco::half_cheetah(),
@@ -242,7 +258,7 @@ impl ControlStudy {
         // The paper gives no pair count for these tasks; the sampler's default (10 per frame,
         // 2·10⁵ for 100 Pendulum episodes) makes 1000 epochs take most of an hour on two cores.
         // 20 000 comparisons (one per frame) train in minutes.
-        ml_ptr.pairs.pairs = Some(20_000);
+        ml_ptr.pairs.count = Some(20_000);
         Self {
             task,
             expert,
@@ -268,7 +284,7 @@ impl ControlStudy {
         s.seeds = 2;
         s.test_episodes = 2;
         s.ml_ptr.states.epochs = 3;
-        s.ml_ptr.pairs.pairs = Some(2000);
+        s.ml_ptr.pairs.count = Some(2000);
         // Short MuJoCo episodes of an untrained expert can hold fewer than 128 transitions.
         s.adversarial.demo_batch_size = 32;
         s

@@ -12,6 +12,8 @@
 //! 10 × 10 cells, peak 1, width 1.5 cells, horizon 15 moves — chosen once, before running any
 //! method, so that the oracle's mean return (≈ 10.6) is on the scale of the paper's best numbers.
 
+pub mod report;
+
 use std::collections::BTreeMap;
 use std::path::Path;
 
@@ -19,7 +21,7 @@ use anyhow::{Context, Result, bail};
 use ptrank_core::{Demonstrations, RewardLearner, RewardModel, Trajectory, rng_from_seed};
 use ptrank_envs::{Cell, GridWorld};
 use ptrank_learn::{DrexConfig, GpLtrConfig, GpMeIrlConfig, GpPtrConfig, TrexConfig};
-use ptrank_policy::{GpMpcExplorer, Horizon, TabularMdp, ValueIteration, grid_index, optimal_demonstration};
+use ptrank_plan::{GpMpcExplorer, Horizon, TabularMdp, ValueIteration, grid_index, optimal_demonstration};
 use rand::{Rng, RngExt};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};

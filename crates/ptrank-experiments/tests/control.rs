@@ -3,10 +3,11 @@
 //! PPO, its output folder, and bit-equal reruns with one seed.
 
 use ptrank_core::io::{ReadOptions, read_demonstrations};
+use ptrank_envs::control::ActionSpace;
 use ptrank_experiments::control::{
     ControlMethod, ControlStudy, ControlTask, MethodRun, learning_curve, record_demos, report, run_control,
 };
-use ptrank_policy::{ActionSpace, Ppo};
+use ptrank_rl::Ppo;
 
 #[test]
 fn quick_acrobot_study_runs_end_to_end_and_reruns_bit_equal() {
@@ -137,7 +138,7 @@ fn quick_acrobot_study_runs_end_to_end_and_reruns_bit_equal() {
 
 #[test]
 fn learning_curve_averages_the_last_ten_episodes_before_each_update() {
-    use ptrank_policy::ppo::{EpisodeLog, LearnLog, UpdateLog};
+    use ptrank_rl::ppo::{EpisodeLog, LearnLog, UpdateLog};
     let ep = |timestep: u64, r: f64| EpisodeLog { timestep, env: 0, length: 1, true_return: r, learned_return: None };
     let up = |timestep: u64| UpdateLog {
         timestep,

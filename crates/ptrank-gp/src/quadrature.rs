@@ -71,20 +71,7 @@ impl GaussHermite {
     }
 }
 
-/// `σ(x) = 1 / (1 + e^{−x})`, stable for large `|x|`.
-pub fn sigmoid(x: f64) -> f64 {
-    if x >= 0.0 {
-        1.0 / (1.0 + (-x).exp())
-    } else {
-        let e = x.exp();
-        e / (1.0 + e)
-    }
-}
-
-/// `log σ(x)`, stable for large `|x|`.
-pub fn log_sigmoid(x: f64) -> f64 {
-    if x >= 0.0 { -(-x).exp().ln_1p() } else { x - x.exp().ln_1p() }
-}
+pub use ptrank_core::math::{log_sigmoid, sigmoid};
 
 #[cfg(test)]
 mod tests {

@@ -208,7 +208,7 @@ mod tests {
         let trajs = [(0, 0), (7, 7), (0, 7), (7, 0), (1, 4)]
             .iter()
             .map(|&s| {
-                let p = ptrank_policy::optimal_demonstration(&world, s, &mut rng);
+                let p = ptrank_plan::optimal_demonstration(&world, s, &mut rng);
                 Trajectory::from_states(GridWorld::observe_all(&p)).unwrap()
             })
             .collect();
@@ -220,8 +220,8 @@ mod tests {
         let model = cfg.fit(&demos, &mut rng).unwrap();
         let cells = world.cells();
         let r = model.reward_batch(GridWorld::observe_all(&cells).view()).unwrap();
-        let r_goal = r[ptrank_policy::grid_index(&world, world.goal)];
-        let far = r[ptrank_policy::grid_index(&world, (0, 7))];
+        let r_goal = r[ptrank_plan::grid_index(&world, world.goal)];
+        let far = r[ptrank_plan::grid_index(&world, (0, 7))];
         assert!(r_goal > far, "goal {r_goal} vs far corner {far}");
     }
 }

@@ -10,8 +10,8 @@ use ptrank_core::{
     UncertainReward, rng_from_seed,
 };
 use ptrank_gp::ptr::{
-    AdviConfig, Family, PtrPosterior, PtrPredictor, PtrPriors, PtrProblem, RewardCov, SparseConfig, SparsePosterior,
-    SparsePredictor, fit_ptr, fit_sparse,
+    AdviConfig, Family, InducingConfig, InducingPosterior, InducingPredictor, PtrPosterior, PtrPredictor, PtrPriors,
+    PtrProblem, RewardCov, fit_inducing, fit_ptr,
 };
 use rand::Rng;
 use serde::{Deserialize, Serialize};
@@ -58,7 +58,7 @@ pub enum Inference {
     Auto,
     /// The dense model (ADVI over every state's reward), at any size.
     Dense,
-    /// Inducing points ([`GpPtrConfig::sparse`]) at any size.
+    /// Inducing points ([`GpPtrConfig::inducing`]) at any size.
     Inducing,
 }
 
@@ -74,8 +74,10 @@ pub struct GpPtrConfig {
     pub advi: AdviConfig,
     /// Dense or inducing points.
     pub inference: Inference,
-    /// Inducing-point settings (used when [`GpPtrConfig::inference`] picks them).
-    pub sparse: SparseConfig,
+    /// Inducing-point settings (used when [`GpPtrConfig::inference`] picks them); `[sparse]` in
+    /// model folders written before the rename.
+    #[serde(alias = "sparse")]
+    pub inducing: InducingConfig,
 }
 
 /// What a fit did.
@@ -113,17 +115,17 @@ pub struct GpPtr {
 #[derive(Debug, Clone)]
 enum Predictor {
     Dense(PtrPredictor),
-    Sparse(SparsePredictor),
+    Inducing(InducingPredictor),
 }
 
 impl GpPtrConfig {
     /// Checks every part of the configuration.
     pub fn validate(&self) -> Result<()> {
-        if self.pairs.pairs == Some(0) {
+        if self.pairs.count == Some(0) {
             return Err(Error::InvalidConfig("the number of pairs must be at least 1".into()));
         }
         self.advi.validate()?;
-        self.sparse.validate()?;
+        self.inducing.validate()?;
         for p in [self.priors.lengthscale, self.priors.noise] {
             p.validate().map_err(Error::InvalidConfig)?;
         }
@@ -180,9 +182,9 @@ impl GpPtrConfig {
         };
         let (predictor, report) = if inducing {
             let problem = PtrProblem::without_distances(states.view(), &rows)?;
-            let q = fit_sparse(&problem, &self.priors, &self.sparse, rng, observer)?;
+            let q = fit_inducing(&problem, &self.priors, &self.inducing, rng, observer)?;
             let r = report(problem.n(), &q.elbo_trace, q.converged, q.log_lengthscale.0, Some(q.z.nrows()));
-            (Predictor::Sparse(SparsePredictor::new(q, self.sparse.jitter)?), r)
+            (Predictor::Inducing(InducingPredictor::new(q, self.inducing.jitter)?), r)
         } else {
             let problem = PtrProblem::new(states.view(), &rows)?;
             let q = fit_ptr(&problem, &self.priors, &self.advi, rng, observer)?;
@@ -223,36 +225,36 @@ impl GpPtrConfig {
 
 impl Resolve for GpPtrConfig {
     /// `--inducing` switches to inducing points; `--max-iterations` sets the chosen mode's cap;
-    /// `--batch` and `[sparse]` apply to inducing points only, `[advi]` to the dense fit only.
+    /// `--batch` and `[inducing]` apply to inducing points only, `[advi]` to the dense fit only.
     fn apply(&mut self, o: &Overrides, data: &FitData<'_>) -> Result<()> {
         if let Some(p) = o.pairs {
             if p == 0 {
                 return Err(Error::InvalidConfig("--pairs must be at least 1".into()));
             }
-            self.pairs.pairs = Some(p);
+            self.pairs.count = Some(p);
         }
         if let Some(m) = o.inducing {
             self.inference = Inference::Inducing;
-            self.sparse.inducing = m;
+            self.inducing.points = m;
         }
         let inducing = self.uses_inducing(data.demos)?;
         if inducing {
             let why = match self.inference {
                 Inference::Auto => format!(
-                    "inference = \"auto\" chose inducing points (over {DENSE_STATE_LIMIT} unique states), which read [sparse]; set inference = \"dense\" to use them"
+                    "inference = \"auto\" chose inducing points (over {DENSE_STATE_LIMIT} unique states), which read [inducing]; set inference = \"dense\" to use them"
                 ),
-                _ => "inducing points read [sparse]".into(),
+                _ => "inducing points read [inducing]".into(),
             };
             refuse_unused(&self.advi, &AdviConfig::default(), "advi", &why)?;
             if let Some(b) = o.batch {
-                self.sparse.batch = b;
+                self.inducing.batch = b;
             }
             if let Some(it) = o.max_iterations {
-                self.sparse.max_iterations = it;
+                self.inducing.max_iterations = it;
             }
         } else {
             let why = "this fit is dense (set inference = \"inducing\" or --inducing M to use them)";
-            refuse_unused(&self.sparse, &SparseConfig::default(), "sparse", why)?;
+            refuse_unused(&self.inducing, &InducingConfig::default(), "inducing", why)?;
             if o.batch.is_some() {
                 return Err(Error::InvalidConfig(format!(
                     "--batch applies to the inducing-point fit, and this fit is dense (at most {DENSE_STATE_LIMIT} unique states): add --inducing M, or drop --batch"
@@ -303,7 +305,7 @@ fn fit_entry(text: Option<&str>, o: &Overrides, data: &FitData<'_>, seed: u64, r
         start.elapsed().as_secs_f64()
     )];
     if let Some(m) = r.inducing_points {
-        summary.push(format!("inducing points: {m}, {} comparisons per step", config.sparse.batch));
+        summary.push(format!("inducing points: {m}, {} comparisons per step", config.inducing.batch));
     }
     Ok(Fitted { config_toml: to_toml(&config)?, model: model.into(), summary, notes, stopped_early: false })
 }
@@ -332,14 +334,14 @@ impl GpPtr {
     pub fn posterior(&self) -> Option<&PtrPosterior> {
         match &self.predictor {
             Predictor::Dense(p) => Some(p.posterior()),
-            Predictor::Sparse(_) => None,
+            Predictor::Inducing(_) => None,
         }
     }
 
     /// The inducing-point posterior (`None` for the dense model).
-    pub fn sparse_posterior(&self) -> Option<&SparsePosterior> {
+    pub fn inducing_posterior(&self) -> Option<&InducingPosterior> {
         match &self.predictor {
-            Predictor::Sparse(p) => Some(p.posterior()),
+            Predictor::Inducing(p) => Some(p.posterior()),
             Predictor::Dense(_) => None,
         }
     }
@@ -348,7 +350,7 @@ impl GpPtr {
     pub fn elbo_trace(&self) -> &[f64] {
         match &self.predictor {
             Predictor::Dense(p) => &p.posterior().elbo_trace,
-            Predictor::Sparse(p) => &p.posterior().elbo_trace,
+            Predictor::Inducing(p) => &p.posterior().elbo_trace,
         }
     }
 
@@ -370,7 +372,7 @@ impl GpPtr {
         let dyn1 = |a: &Array1<f64>| a.clone().into_dyn();
         let p = match &self.predictor {
             Predictor::Dense(p) => p.posterior(),
-            Predictor::Sparse(p) => {
+            Predictor::Inducing(p) => {
                 let q = p.posterior();
                 store.insert("inducing", q.z.clone().into_dyn());
                 store.insert("inducing_mean", dyn1(&q.mean));
@@ -426,7 +428,7 @@ impl GpPtr {
             let log_noise_mean = vec_of(store.take("log_noise_mean", &[Some(report.unique_states)], &wpath)?)?;
             let ll = vec_of(store.take("log_lengthscale", &[Some(2)], &wpath)?)?;
             let elbo_trace = vec_of(store.take("elbo_trace", &[None], &wpath)?)?.to_vec();
-            let posterior = SparsePosterior {
+            let posterior = InducingPosterior {
                 priors: config.priors,
                 z,
                 log_lengthscale: (ll[0], ll[1]),
@@ -436,12 +438,12 @@ impl GpPtr {
                 elbo_trace,
                 converged: report.converged,
             };
-            let predictor = SparsePredictor::new(posterior, config.sparse.jitter)
+            let predictor = InducingPredictor::new(posterior, config.inducing.jitter)
                 .map_err(|e| Error::format(&wpath, e.to_string()))?;
             return Ok(Self {
                 config,
                 obs_shape: manifest.obs_shape.clone(),
-                predictor: Predictor::Sparse(predictor),
+                predictor: Predictor::Inducing(predictor),
                 report,
             });
         }
@@ -511,7 +513,7 @@ impl UncertainReward for GpPtr {
         let z = IdentityEncoder.encode(x)?;
         Ok(match &self.predictor {
             Predictor::Dense(p) => p.predict(z.view())?,
-            Predictor::Sparse(p) => p.predict(z.view())?,
+            Predictor::Inducing(p) => p.predict(z.view())?,
         })
     }
 }

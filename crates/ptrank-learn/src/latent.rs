@@ -8,7 +8,7 @@
 //! - Servo-VAE*: the cosine similarity of a frame's latent to the nearest of the
 //!   demonstrations' final-frame latents (servoing to a goal image);
 //! - GP-ME-VAE* and Deep-ME-VAE*: max-ent IRL with a sampled partition function
-//!   ([`crate::maxent_sampled`]), a GP or a network reward on the latent.
+//!   ([`crate::maxent_vae`]), a GP or a network reward on the latent.
 
 use std::path::Path;
 use std::time::Instant;
@@ -24,7 +24,7 @@ use crate::catalogue::{
 };
 use crate::encoder::Encoder;
 use crate::ltr::{gp_ltr_from_files, gp_ltr_to_files};
-use crate::maxent_sampled::{DeepMeSampledConfig, GpMeSampledConfig, SampledMaxEnt};
+use crate::maxent_vae::{DeepMeVaeConfig, GpMeVaeConfig, MaxEntVae};
 use crate::model_file::{ArrayStore, MANIFEST, Manifest, WEIGHTS, manifest, to_json};
 use crate::neural::{VaeConfig, VaeEncoder, apply_training, check_run, encoder_from_store, insert_net};
 use crate::trex::{trex_from_files, trex_to_files};
@@ -51,7 +51,7 @@ pub enum LatentKind {
     /// GP-PTR.
     GpPtr,
     /// GP-LTR.
-    Ltr,
+    GpLtr,
     /// T-REX.
     Trex,
     /// Cosine similarity to the final frames.
@@ -67,7 +67,7 @@ impl LatentKind {
     pub const fn learner(self) -> &'static str {
         match self {
             LatentKind::GpPtr => GP_PTR_VAE,
-            LatentKind::Ltr => GP_LTR_VAE,
+            LatentKind::GpLtr => GP_LTR_VAE,
             LatentKind::Trex => T_REX_VAE,
             LatentKind::Servo => SERVO_VAE,
             LatentKind::GpMe => GP_ME_VAE,
@@ -132,7 +132,7 @@ latent_entry!(
     [],
     [Setting::Pairs]
 );
-latent_entry!(GP_LTR_VAE_ENTRY, LatentKind::Ltr, "Baseline: GP-LTR on a VAE latent (LTR-VAE*)", ["ltr-vae"], []);
+latent_entry!(GP_LTR_VAE_ENTRY, LatentKind::GpLtr, "Baseline: GP-LTR on a VAE latent (LTR-VAE*)", ["ltr-vae"], []);
 latent_entry!(
     T_REX_VAE_ENTRY,
     LatentKind::Trex,
@@ -173,7 +173,7 @@ fn resolve_latent(kind: LatentKind, text: Option<&str>, o: &Overrides, data: &Fi
     if kind != LatentKind::GpPtr {
         refuse_unused(&c.gp_ptr, &d.gp_ptr, "gp_ptr", &why)?;
     }
-    if kind != LatentKind::Ltr {
+    if kind != LatentKind::GpLtr {
         refuse_unused(&c.ltr, &d.ltr, "ltr", &why)?;
     }
     if kind != LatentKind::Trex {
@@ -197,7 +197,7 @@ fn resolve_latent(kind: LatentKind, text: Option<&str>, o: &Overrides, data: &Fi
         if p == 0 {
             return Err(Error::InvalidConfig("--pairs must be at least 1".into()));
         }
-        c.gp_ptr.pairs.pairs = Some(p);
+        c.gp_ptr.pairs.count = Some(p);
     }
     if let Some(s) = o.image_size {
         c.vae.vae.image_size = s;
@@ -246,9 +246,9 @@ pub struct LatentConfig {
     /// T-REX on the latent.
     pub trex: TrexConfig,
     /// GP-ME on the latent.
-    pub gp_me: GpMeSampledConfig,
+    pub gp_me: GpMeVaeConfig,
     /// Deep-ME on the latent.
-    pub deep_me: DeepMeSampledConfig,
+    pub deep_me: DeepMeVaeConfig,
 }
 
 /// The reward on the latent.
@@ -259,13 +259,13 @@ pub enum LatentReward {
     /// GP-PTR.
     GpPtr(GpPtr),
     /// GP-LTR.
-    Ltr(GpLtr),
+    GpLtr(GpLtr),
     /// T-REX.
     Trex(Trex),
     /// Final-frame latents, one row per demonstration.
     Servo(Array2<f64>),
     /// Max-ent IRL with a sampled partition function.
-    MaxEnt(SampledMaxEnt),
+    MaxEnt(MaxEntVae),
 }
 
 /// An encoder and a reward on its latent.
@@ -320,7 +320,7 @@ impl LatentConfig {
         let latent = latent_demos(&encoder, demos)?;
         let (reward, config) = match kind {
             LatentKind::GpPtr => (LatentReward::GpPtr(self.gp_ptr.fit(&latent, rng)?), to_json(&self.gp_ptr)?),
-            LatentKind::Ltr => (LatentReward::Ltr(self.ltr.fit(&latent, rng)?), to_json(&self.ltr)?),
+            LatentKind::GpLtr => (LatentReward::GpLtr(self.ltr.fit(&latent, rng)?), to_json(&self.ltr)?),
             LatentKind::Trex => (LatentReward::Trex(self.trex.fit(&latent, rng)?), to_json(&self.trex)?),
             LatentKind::Servo => {
                 let rows: Vec<Array1<f64>> =
@@ -391,7 +391,7 @@ impl LatentModel {
                 let (im, s) = m.to_files(seed)?;
                 (Some(im), s)
             }
-            LatentReward::Ltr(m) => {
+            LatentReward::GpLtr(m) => {
                 let (im, s) = gp_ltr_to_files(m, seed, &[latent])?;
                 (Some(im), s)
             }
@@ -404,7 +404,7 @@ impl LatentModel {
                 s.insert("goals", goals.clone().into_dyn());
                 (None, s)
             }
-            LatentReward::MaxEnt(SampledMaxEnt::Gp { inducing, alpha, lengthscale, objective }) => {
+            LatentReward::MaxEnt(MaxEntVae::Gp { inducing, alpha, lengthscale, objective }) => {
                 let mut s = ArrayStore::default();
                 s.insert("inducing", inducing.clone().into_dyn());
                 s.insert("alpha", alpha.clone().into_dyn());
@@ -412,7 +412,7 @@ impl LatentModel {
                 let fit = serde_json::json!({ "objective": objective });
                 (Some(manifest(GP_ME, seed, &[latent], self.config.clone(), fit)), s)
             }
-            LatentReward::MaxEnt(SampledMaxEnt::Deep { net, norm, objective }) => {
+            LatentReward::MaxEnt(MaxEntVae::Deep { net, norm, objective }) => {
                 let as_trex = Trex::from_parts(net.clone(), norm.clone(), *objective, vec![latent]);
                 let (im, s) = trex_to_files(DEEP_ME, &as_trex, &self.config, seed)?;
                 (Some(im), s)
@@ -445,7 +445,7 @@ impl LatentModel {
             manifest(&saved.reward_learner, m.seed, &[saved.latent], saved.reward_config.clone(), saved.reward_fit);
         let expected = match kind {
             LatentKind::GpPtr => gp_ptr::LEARNER,
-            LatentKind::Ltr => crate::ltr::LEARNER,
+            LatentKind::GpLtr => crate::ltr::LEARNER,
             LatentKind::Trex => crate::trex::LEARNER,
             LatentKind::Servo => "servo",
             LatentKind::GpMe => GP_ME,
@@ -459,7 +459,7 @@ impl LatentModel {
         }
         let reward = match kind {
             LatentKind::GpPtr => LatentReward::GpPtr(GpPtr::from_files(&inner, inner_store, dir)?),
-            LatentKind::Ltr => LatentReward::Ltr(gp_ltr_from_files(&inner, inner_store, dir)?),
+            LatentKind::GpLtr => LatentReward::GpLtr(gp_ltr_from_files(&inner, inner_store, dir)?),
             LatentKind::Trex => LatentReward::Trex(trex_from_files(&inner, inner_store, dir)?),
             LatentKind::Servo => {
                 let goals = inner_store.take("goals", &[None, Some(saved.latent)], &w)?;
@@ -482,11 +482,11 @@ impl LatentModel {
                     return Err(Error::format(&w, "the length scale must be positive"));
                 }
                 let objective = inner.fit.get("objective").and_then(serde_json::Value::as_f64).unwrap_or(f64::NAN);
-                LatentReward::MaxEnt(SampledMaxEnt::Gp { inducing, alpha, lengthscale: l, objective })
+                LatentReward::MaxEnt(MaxEntVae::Gp { inducing, alpha, lengthscale: l, objective })
             }
             LatentKind::DeepMe => {
                 let t = trex_from_files(&inner, inner_store, dir)?;
-                LatentReward::MaxEnt(SampledMaxEnt::Deep { net: t.net, norm: t.norm, objective: t.final_loss })
+                LatentReward::MaxEnt(MaxEntVae::Deep { net: t.net, norm: t.norm, objective: t.final_loss })
             }
         };
         Ok(Self { kind, encoder, reward, config: saved.reward_config })
@@ -513,7 +513,7 @@ impl RewardModel for LatentModel {
         let z32 = z.mapv(|v| v as f32);
         match &self.reward {
             LatentReward::GpPtr(m) => m.reward_batch(z32.view()),
-            LatentReward::Ltr(m) => m.reward_batch(z32.view()),
+            LatentReward::GpLtr(m) => m.reward_batch(z32.view()),
             LatentReward::Trex(m) => m.reward_batch(z32.view()),
             LatentReward::Servo(goals) => Ok(servo(&z, goals)),
             LatentReward::MaxEnt(m) => m.reward_batch(z32.view()),
@@ -527,7 +527,7 @@ impl UncertainReward for LatentModel {
         let z32 = self.latent_of(x)?.mapv(|v| v as f32);
         match &self.reward {
             LatentReward::GpPtr(m) => m.reward_moments(z32.view()),
-            LatentReward::Ltr(m) => m.reward_moments(z32.view()),
+            LatentReward::GpLtr(m) => m.reward_moments(z32.view()),
             _ => {
                 let r = self.reward_batch(x)?;
                 let n = r.len();

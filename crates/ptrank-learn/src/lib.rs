@@ -28,7 +28,6 @@
 //!
 //! [`RewardLearner::fit`]: ptrank_core::RewardLearner::fit
 
-pub mod adversarial;
 pub mod catalogue;
 pub mod drex;
 pub mod encoder;
@@ -37,14 +36,13 @@ pub mod grid;
 pub mod latent;
 pub mod ltr;
 pub mod maxent;
-pub mod maxent_sampled;
+pub mod maxent_vae;
 pub mod mlp;
 pub mod model_file;
 pub mod neural;
 pub mod rating;
 pub mod trex;
 
-pub use adversarial::{AdversarialConfig, AdversarialKind, AdversarialTrainer};
 pub use catalogue::Run;
 pub use catalogue::{LEARNERS, LearnerEntry, SavedModel};
 pub use drex::DrexConfig;

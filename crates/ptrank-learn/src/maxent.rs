@@ -12,7 +12,7 @@
 //! The likelihood is Ziebart's finite-horizon maximum entropy: each demonstration `s_0 … s_T`
 //! is a path of `T` moves from its own start, `log P(τ) = Σ_{t=1..T} r(s_t) − log Z_T(s_0)`,
 //! whose gradient in `r` is the demonstration's state counts minus the expected visitation
-//! frequencies of the soft-optimal policy ([`ptrank_policy::soft_value_iteration`]). One soft
+//! frequencies of the soft-optimal policy ([`ptrank_plan::soft_value_iteration`]). One soft
 //! backward pass at the longest horizon serves every demonstration: a demonstration of `T` moves
 //! uses its last `T` steps.
 //!
@@ -26,7 +26,7 @@ use ptrank_envs::GridWorld;
 use ptrank_gp::linalg::Cholesky;
 use ptrank_gp::optim::Optimizer;
 use ptrank_gp::{OptimizerKind, Prior};
-use ptrank_policy::{Horizon, TabularMdp, soft_value_iteration, visitation_frequencies};
+use ptrank_plan::{Horizon, TabularMdp, soft_value_iteration, visitation_frequencies};
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
@@ -231,7 +231,7 @@ impl GpMeIrlConfig {
         let features = GridWorld::observe_all(&world.cells()).mapv(f64::from);
         let paths: Vec<Vec<usize>> = crate::grid::grid_walks(demos, self.grid_size)?
             .iter()
-            .map(|p| p.iter().map(|&c| ptrank_policy::grid_index(&world, c)).collect())
+            .map(|p| p.iter().map(|&c| ptrank_plan::grid_index(&world, c)).collect())
             .collect();
         let mut counts = vec![0.0; mdp.n_states];
         let mut seen = vec![false; mdp.n_states];
@@ -283,7 +283,7 @@ impl GpMeIrlConfig {
             let moves = path.len() - 1;
             let first = p.horizon - moves;
             value -= plan.values[first][path[0]];
-            let tail = ptrank_policy::SoftPlan {
+            let tail = ptrank_plan::SoftPlan {
                 values: Vec::new(),
                 policy: plan.policy[first..].to_vec(),
                 horizon: Horizon::Finite { steps: moves },
@@ -402,7 +402,7 @@ mod tests {
         let mut rng = rng_from_seed(3);
         let paths: Vec<Vec<Cell>> = [(0, 0), (7, 7), (0, 7), (7, 0), (3, 5)]
             .iter()
-            .map(|&s| ptrank_policy::optimal_demonstration(&world, s, &mut rng))
+            .map(|&s| ptrank_plan::optimal_demonstration(&world, s, &mut rng))
             .collect();
         let model =
             GpMeIrlConfig { grid_size: 8, ..GpMeIrlConfig::default() }.fit(&demos_of(&paths), &mut rng).unwrap();

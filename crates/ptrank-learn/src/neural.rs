@@ -13,7 +13,7 @@ use ptrank_core::{
     Comparisons, Demonstrations, Error, PairSampler, Result, RewardLearner, RewardModel, Silent, UncertainReward,
     rng_from_seed,
 };
-use ptrank_nn::data::{ImageSet, StateSet, is_image_shape, pair_indices};
+use ptrank_nn::data::{ImageSet, StateSet, is_image_shape, row_comparisons};
 use ptrank_nn::objectives::{Frames, ImagePairs, StatePairs};
 use ptrank_nn::params::{self, NamedArray};
 use ptrank_nn::train::{Objective, OptimizerKind, TrainConfig, Trained, train};
@@ -100,7 +100,7 @@ fn apply_pairs(p: &mut PairSampler, o: &Overrides) -> Result<()> {
         if n == 0 {
             return Err(Error::InvalidConfig("--pairs must be at least 1".into()));
         }
-        p.pairs = Some(n);
+        p.count = Some(n);
     }
     Ok(())
 }
@@ -449,7 +449,7 @@ impl MlPtrConfig {
         run: &mut Run<'_>,
     ) -> Result<NeuralModel> {
         let comparisons = comparisons_for(&self.pairs, demos, comparisons, rng)?;
-        let pairs = pair_indices(demos, &comparisons);
+        let pairs = row_comparisons(demos, &comparisons);
         let seed = rng.next_u64();
         let device = run.training_device()?;
         let start = Instant::now();
@@ -488,7 +488,7 @@ impl MlPtrVaeConfig {
         }
         let images = images_of(demos, &self.vae)?;
         let comparisons = comparisons_for(&self.pairs, demos, comparisons, rng)?;
-        let pairs = pair_indices(demos, &comparisons);
+        let pairs = row_comparisons(demos, &comparisons);
         let seed = rng.next_u64();
         let device = run.training_device()?;
         let start = Instant::now();

@@ -106,8 +106,8 @@ fn batch_applies_to_gp_ptr_once_inducing_points_are_chosen() {
     let toml = (entry.resolve)(None, &o, &data).unwrap();
     let value: toml::Table = toml.parse().unwrap();
     assert_eq!(value["inference"].as_str(), Some("inducing"));
-    assert_eq!(value["sparse"]["batch"].as_integer(), Some(9));
-    assert_eq!(value["sparse"]["max_iterations"].as_integer(), Some(17));
+    assert_eq!(value["inducing"]["batch"].as_integer(), Some(9));
+    assert_eq!(value["inducing"]["max_iterations"].as_integer(), Some(17));
     // The dense cap is not the one used, so it keeps its default.
     assert_eq!(value["advi"]["max_iterations"].as_integer(), Some(10_000));
 }
@@ -123,7 +123,7 @@ fn config_sections_a_mode_does_not_read_are_refused() {
     };
     let inducing = Overrides { inducing: Some(5), ..Overrides::default() };
     refused("gp-ptr", "[advi]\nlearning_rate = 0.1\n", &inducing, &states, "advi");
-    refused("gp-ptr", "[sparse]\nbatch = 32\n", &Overrides::default(), &states, "sparse");
+    refused("gp-ptr", "[inducing]\nbatch = 32\n", &Overrides::default(), &states, "inducing");
     // The neural sections must be complete: start from a resolved config and change one key.
     let edited = |learner: &str, demos: &Demonstrations, section: &str, key: &str, value: toml::Value| {
         let entry = catalogue::learner(learner).unwrap();
@@ -140,7 +140,19 @@ fn config_sections_a_mode_does_not_read_are_refused() {
     refused("gp-ltr-vae", &ltr_vae, &Overrides::default(), &images, "trex");
     // The same keys are fine where they are read.
     let entry = catalogue::learner("gp-ptr").unwrap();
-    (entry.resolve)(Some("[sparse]\nbatch = 32\n"), &inducing, &FitData::new(&states)).unwrap();
+    (entry.resolve)(Some("[inducing]\nbatch = 32\n"), &inducing, &FitData::new(&states)).unwrap();
+    // The names of model folders written before the rename still read: [sparse], its
+    // `inducing` key, and `pairs` in [pairs].
+    let old = (entry.resolve)(
+        Some("inference = \"inducing\"\n[sparse]\ninducing = 7\nbatch = 32\n[pairs]\npairs = 40\n"),
+        &Overrides::default(),
+        &FitData::new(&states),
+    )
+    .unwrap();
+    let value: toml::Table = old.parse().unwrap();
+    assert_eq!(value["inducing"]["points"].as_integer(), Some(7));
+    assert_eq!(value["inducing"]["batch"].as_integer(), Some(32));
+    assert_eq!(value["pairs"]["count"].as_integer(), Some(40));
     // A resolved config.toml is accepted as it stands.
     for entry in LEARNERS.iter().filter(|e| !image_only(e)) {
         let data = FitData::new(&states);

@@ -65,7 +65,7 @@ fn agreement(model: &dyn RewardModel, states: &Array2<f32>) -> f64 {
 
 fn quick() -> GpPtrConfig {
     let mut cfg = GpPtrConfig::default();
-    cfg.pairs.pairs = Some(600);
+    cfg.pairs.count = Some(600);
     cfg.advi.max_iterations = 2000;
     cfg
 }
@@ -177,15 +177,15 @@ fn inducing_points_fit_twenty_thousand_latent_states_at_reduced_iterations() {
         .collect();
     let demos = Demonstrations::new(trajs).unwrap();
     let mut cfg = GpPtrConfig::default();
-    cfg.pairs.pairs = Some(40_000);
-    cfg.sparse.inducing = 64;
-    cfg.sparse.batch = 128;
-    cfg.sparse.max_iterations = 300;
+    cfg.pairs.count = Some(40_000);
+    cfg.inducing.points = 64;
+    cfg.inducing.batch = 128;
+    cfg.inducing.max_iterations = 300;
     let model = cfg.fit(&demos, &mut rng_from_seed(1)).unwrap();
     let r = model.report();
     assert_eq!(r.unique_states, 20_000);
     assert_eq!(r.inducing_points, Some(64), "above 2000 states the fit switches to inducing points");
-    assert!(model.posterior().is_none() && model.sparse_posterior().is_some());
+    assert!(model.posterior().is_none() && model.inducing_posterior().is_some());
     let first = demos.trajectories()[0].obs();
     let (mean, var) = model.reward_moments(first).unwrap();
     assert!(var.iter().all(|v| v.is_finite() && *v >= 0.0));
@@ -198,11 +198,11 @@ fn inducing_points_fit_twenty_thousand_latent_states_at_reduced_iterations() {
 fn inducing_point_model_saves_and_loads_with_identical_predictions() {
     let demos = exploratory_demos(4, 3);
     let mut cfg = GpPtrConfig { inference: ptrank_learn::gp_ptr::Inference::Inducing, ..GpPtrConfig::default() };
-    cfg.sparse.inducing = 16;
-    cfg.sparse.max_iterations = 300;
+    cfg.inducing.points = 16;
+    cfg.inducing.max_iterations = 300;
     let model = cfg.fit(&demos, &mut rng_from_seed(2)).unwrap();
     let again = cfg.fit(&demos, &mut rng_from_seed(2)).unwrap();
-    assert_eq!(model.sparse_posterior(), again.sparse_posterior(), "same seed, same posterior");
+    assert_eq!(model.inducing_posterior(), again.inducing_posterior(), "same seed, same posterior");
     let dir = tempfile::tempdir().unwrap();
     SavedModel::from(model.clone()).save(dir.path(), Some(2)).unwrap();
     let loaded = SavedModel::load(dir.path()).unwrap();

@@ -67,9 +67,14 @@ fn latent_learners_round_trip_and_servo_scores_final_frames_one() {
     let mut rng = rng_from_seed(2);
     let mut run = Run::silent();
     let encoder = cfg.vae.fit_run(&demos, &mut rng, &mut run).unwrap().encoder().unwrap();
-    for kind in
-        [LatentKind::GpPtr, LatentKind::Servo, LatentKind::Ltr, LatentKind::Trex, LatentKind::GpMe, LatentKind::DeepMe]
-    {
+    for kind in [
+        LatentKind::GpPtr,
+        LatentKind::Servo,
+        LatentKind::GpLtr,
+        LatentKind::Trex,
+        LatentKind::GpMe,
+        LatentKind::DeepMe,
+    ] {
         let m = cfg.fit_run(kind, &demos, Some(encoder.clone()), &mut rng, &mut run).unwrap();
         let path = dir.path().join(kind.learner());
         let saved = SavedModel::from(m);

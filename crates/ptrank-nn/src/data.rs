@@ -2,7 +2,7 @@
 //! comparison lists, and the seeded streams behind batch order and VAE noise.
 
 use burn::tensor::{Device, Tensor, TensorData};
-use ptrank_core::{Comparisons, Demonstrations, Error, Result};
+use ptrank_core::{Comparisons, Demonstrations, Error, Result, RowComparison};
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
@@ -167,25 +167,14 @@ impl StateSet {
     }
 }
 
-/// A comparison by global frame index: `g = 1` when `later` (frame t₂) is preferred.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct PairIndex {
-    /// Global index of frame t₁.
-    pub first: usize,
-    /// Global index of frame t₂.
-    pub second: usize,
-    /// The label.
-    pub g: f32,
-}
-
-/// Comparisons as global frame indices.
-pub fn pair_indices(demos: &Demonstrations, comparisons: &Comparisons) -> Vec<PairIndex> {
+/// Comparisons as rows of the frame table (global frame indices, [`Demonstrations::global_index`]).
+pub fn row_comparisons(demos: &Demonstrations, comparisons: &Comparisons) -> Vec<RowComparison> {
     comparisons
         .iter()
-        .map(|c| PairIndex {
+        .map(|c| RowComparison {
             first: demos.global_index(c.demo, c.t1),
             second: demos.global_index(c.demo, c.t2),
-            g: if c.g { 1.0 } else { 0.0 },
+            g: c.g,
         })
         .collect()
 }

@@ -8,6 +8,28 @@ use serde::{Deserialize, Serialize};
 
 use crate::norm::RunningNorm;
 
+/// The layers of an MLP: `Linear` maps `inputs → widths[0] → widths[1] → …`, each made by
+/// `layer(inputs, outputs)` in order (so weights are drawn in the same order whatever the
+/// initialiser). The one MLP builder of the burn nets: [`RewardMlp`], the PPO actor-critic
+/// (orthogonal initialisation) and the adversarial discriminators build their layers with it.
+pub fn linear_stack(inputs: usize, widths: &[usize], mut layer: impl FnMut(usize, usize) -> Linear) -> Vec<Linear> {
+    let mut prev = inputs;
+    widths
+        .iter()
+        .map(|&w| {
+            let l = layer(prev, w);
+            prev = w;
+            l
+        })
+        .collect()
+}
+
+/// [`linear_stack`]'s layer with burn's default initialisation (PyTorch's `nn.Linear`: Kaiming
+/// uniform weights, uniform biases).
+pub fn default_linear(device: &Device) -> impl FnMut(usize, usize) -> Linear + '_ {
+    move |i, o| LinearConfig::new(i, o).init(device)
+}
+
 /// Shape of a [`RewardMlp`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -40,13 +62,12 @@ impl RewardMlp {
     /// A net over `features` inputs (weights drawn lazily from burn's seeded generator; see
     /// [`crate::params::seeded`]).
     pub fn new(features: usize, config: &RewardMlpConfig, device: &Device) -> Self {
-        Self {
-            norm: RunningNorm::new(features, device),
-            fc1: LinearConfig::new(features, config.hidden).init(device),
-            fc2: LinearConfig::new(config.hidden, config.hidden).init(device),
-            out: LinearConfig::new(config.hidden, 1).init(device),
-            act: Relu::new(),
-        }
+        let norm = RunningNorm::new(features, device);
+        let mut layers = linear_stack(features, &[config.hidden, config.hidden, 1], default_linear(device)).into_iter();
+        let (Some(fc1), Some(fc2), Some(out)) = (layers.next(), layers.next(), layers.next()) else {
+            unreachable!("linear_stack makes one layer per width")
+        };
+        Self { norm, fc1, fc2, out, act: Relu::new() }
     }
 
     /// Rewards `[batch]` for states `[batch, features]`.

@@ -3,16 +3,17 @@
 
 use burn::tensor::{Device, Tensor, TensorData};
 
-use crate::data::{ImageSet, PairIndex, StateSet, step_noise};
+use crate::data::{ImageSet, StateSet, step_noise};
 use crate::loss::{pairwise_bce, reparameterise, vae_terms};
 use crate::train::Objective;
 use crate::{ConvVae, ImageRewardNet, RewardMlp};
+use ptrank_core::RowComparison;
 
-fn split_pairs(pairs: &[PairIndex], batch: &[usize], device: &Device) -> (Vec<usize>, Tensor<1>) {
+fn split_pairs(pairs: &[RowComparison], batch: &[usize], device: &Device) -> (Vec<usize>, Tensor<1>) {
     let mut frames = Vec::with_capacity(2 * batch.len());
     frames.extend(batch.iter().map(|&i| pairs[i].first));
     frames.extend(batch.iter().map(|&i| pairs[i].second));
-    let g: Vec<f32> = batch.iter().map(|&i| pairs[i].g).collect();
+    let g: Vec<f32> = batch.iter().map(|&i| pairs[i].label()).collect();
     (frames, Tensor::from_data(TensorData::new(g, [batch.len()]), device))
 }
 
@@ -26,7 +27,7 @@ pub struct StatePairs {
     /// Every frame's state.
     pub states: StateSet,
     /// The comparisons.
-    pub pairs: Vec<PairIndex>,
+    pub pairs: Vec<RowComparison>,
 }
 
 impl Objective for StatePairs {
@@ -65,7 +66,7 @@ pub struct ImagePairs {
     /// Every frame.
     pub images: ImageSet,
     /// The comparisons.
-    pub pairs: Vec<PairIndex>,
+    pub pairs: Vec<RowComparison>,
     /// Weight of the ranking term against the VAE terms (the paper: 1).
     pub ranking_weight: f64,
     /// Seed of the VAE noise.

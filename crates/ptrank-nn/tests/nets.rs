@@ -5,8 +5,9 @@
 use burn::module::Module;
 use burn::tensor::{Tensor, TensorData};
 use ndarray::Array2;
+use ptrank_core::RowComparison;
 use ptrank_core::{Control, Observer, Progress, Silent};
-use ptrank_nn::data::{ImageSet, PairIndex, StateSet};
+use ptrank_nn::data::{ImageSet, StateSet};
 use ptrank_nn::loss::{pairwise_bce, vae_terms};
 use ptrank_nn::objectives::{Frames, ImagePairs, StatePairs};
 use ptrank_nn::train::{Checkpointing, OptimizerKind, TrainConfig, train};
@@ -135,11 +136,11 @@ fn vae_loss_falls_on_a_tiny_image_set() {
 }
 
 /// Pairs (t1 < t2) within one sequence of `n` frames, g = 1.
-fn later_pairs(frames: &[usize]) -> Vec<PairIndex> {
+fn later_pairs(frames: &[usize]) -> Vec<RowComparison> {
     let mut pairs = Vec::new();
     for (a, &i) in frames.iter().enumerate() {
         for &j in &frames[a + 1..] {
-            pairs.push(PairIndex { first: i, second: j, g: 1.0 });
+            pairs.push(RowComparison { first: i, second: j, g: true });
         }
     }
     pairs
@@ -151,14 +152,31 @@ fn spearman(a: &[f32], b: &[f32]) -> f64 {
     ptrank_core::metrics::spearman_rho(&x, &y).unwrap()
 }
 
+/// 30 frames of the moving blob; two in three train, every third (t % 3 = 1) is held out.
+fn blob_split() -> (ImageSet, Vec<usize>, Vec<usize>) {
+    let n = 30;
+    let images = ImageSet::from_rows(blob_frames(n, 32).view(), &[32, 32], 32).unwrap();
+    (images, (0..n).filter(|t| t % 3 != 1).collect(), (0..n).filter(|t| t % 3 == 1).collect())
+}
+
+/// Spearman ρ of the net's rewards on the held-out frames against time.
+fn held_out_spearman(
+    net: &ImageRewardNet,
+    images: &ImageSet,
+    held_out: &[usize],
+    device: &burn::tensor::Device,
+) -> f64 {
+    let rewards = saliency::image_rewards(net, images, device).unwrap();
+    let held: Vec<f32> = held_out.iter().map(|&t| rewards[t]).collect();
+    let time: Vec<f32> = held_out.iter().map(|&t| t as f32).collect();
+    spearman(&held, &time)
+}
+
 #[test]
 fn ml_ptr_recovers_a_monotone_reward_on_a_moving_blob() {
     let ad = Compute::Cpu.training_device().unwrap();
     let plain = Compute::Cpu.device().unwrap();
-    let n = 30;
-    let images = ImageSet::from_rows(blob_frames(n, 32).view(), &[32, 32], 32).unwrap();
-    let train_frames: Vec<usize> = (0..n).filter(|t| t % 3 != 1).collect();
-    let held_out: Vec<usize> = (0..n).filter(|t| t % 3 == 1).collect();
+    let (images, train_frames, held_out) = blob_split();
     let objective = ImagePairs {
         images: images.clone(),
         pairs: later_pairs(&train_frames),
@@ -169,15 +187,64 @@ fn ml_ptr_recovers_a_monotone_reward_on_a_moving_blob() {
     };
     let net = params::seeded(5, &ad, |d| ImageRewardNet::new(&small_vae(), false, d));
     let out = train(&objective, net, &config(6, 32, 1e-3), 5, &Checkpointing::default(), &ad, &mut Silent).unwrap();
-    let rewards = saliency::image_rewards(&out.net, &images, &plain).unwrap();
-    let held: Vec<f32> = held_out.iter().map(|&t| rewards[t]).collect();
-    let time: Vec<f32> = held_out.iter().map(|&t| t as f32).collect();
-    let rho = spearman(&held, &time);
+    let rho = held_out_spearman(&out.net, &images, &held_out, &plain);
     assert!(rho >= 0.9, "held-out Spearman {rho}");
     // Saliency: one map per frame, largest where the blob is.
     let sal = saliency::image_saliency(&out.net, &images, &plain).unwrap();
-    assert_eq!(sal.len(), n * 32 * 32);
+    assert_eq!(sal.len(), 30 * 32 * 32);
     assert!(sal.iter().all(|v| v.is_finite() && *v >= 0.0) && sal.iter().any(|v| *v > 0.0));
+}
+
+/// Records the named loss terms of every step.
+#[derive(Default)]
+struct Terms(Vec<std::collections::HashMap<&'static str, f64>>);
+
+impl Observer for Terms {
+    fn observe(&mut self, p: &Progress<'_>) -> Control {
+        self.0.push(p.values.iter().copied().collect());
+        Control::Continue
+    }
+}
+
+impl Terms {
+    /// Mean of `key` over the first and the last `k` steps.
+    fn first_last(&self, key: &str, k: usize) -> (f64, f64) {
+        let mean = |rows: &[std::collections::HashMap<&'static str, f64>]| {
+            rows.iter().map(|r| r[key]).sum::<f64>() / rows.len() as f64
+        };
+        (mean(&self.0[..k]), mean(&self.0[self.0.len() - k..]))
+    }
+}
+
+#[test]
+fn ml_ptr_vae_joint_objective_trains_the_vae_and_the_ranking() {
+    // The paper's joint model (ML-PTR-VAE's defaults: rewards read from the latent mean): both
+    // halves of the loss fall, and the reward learns the blob's order on held-out frames.
+    let ad = Compute::Cpu.training_device().unwrap();
+    let plain = Compute::Cpu.device().unwrap();
+    let (images, train_frames, held_out) = blob_split();
+    let objective = ImagePairs {
+        images: images.clone(),
+        pairs: later_pairs(&train_frames),
+        ranking_weight: 1.0,
+        seed: 7,
+        reward_on_mean: true,
+        joint: true,
+    };
+    let net = params::seeded(7, &ad, |d| ImageRewardNet::new(&small_vae(), true, d));
+    let mut terms = Terms::default();
+    // 720 steps: the first few hundred sit in posterior collapse (KL ≈ 0.02, the ranking BCE at
+    // ln 2); a shorter run does not escape it on this set.
+    let out = train(&objective, net, &config(30, 8, 1e-3), 7, &Checkpointing::default(), &ad, &mut terms).unwrap();
+    assert_eq!(terms.0.len() as u64, out.steps);
+    let k = 10;
+    let (recon0, recon1) = terms.first_last("recon", k);
+    let (kl0, kl1) = terms.first_last("kl", k);
+    let (bce0, bce1) = terms.first_last("bce", k);
+    assert!(recon1 + kl1 < 0.9 * (recon0 + kl0), "VAE terms {} → {}", recon0 + kl0, recon1 + kl1);
+    assert!(bce1 < 0.6 * bce0, "ranking BCE {bce0} → {bce1}");
+    let rho = held_out_spearman(&out.net, &images, &held_out, &plain);
+    assert!(rho >= 0.9, "held-out Spearman {rho}");
 }
 
 fn state_problem() -> (StatePairs, usize) {

@@ -9,7 +9,7 @@ use std::path::Path;
 use anyhow::{Context, Result};
 use ptrank_core::io::npz::{write_imitation_npz, write_npz};
 use ptrank_core::io::write_dir_atomically;
-use ptrank_policy::control_env::ActionSpace;
+use ptrank_envs::control::ActionSpace;
 
 use super::{ControlMethod, ControlResults, ControlStudy, MethodRun, to_demonstrations};
 use crate::plot::{Series, line_plot};

@@ -18,7 +18,7 @@ use ptrank_envs::ultrasound::UltrasoundPhantom;
 use ptrank_learn::latent::LatentKind;
 use ptrank_learn::rating::{RatingConfig, RatingModel, simulate_comparisons};
 use ptrank_learn::{LatentConfig, MlPtrConfig, MlPtrVaeConfig, Run, SavedModel, VaeConfig};
-use ptrank_policy::bayes_opt::{BayesOptConfig, BayesOptUcb};
+use ptrank_plan::bayes_opt::{BayesOptConfig, BayesOptUcb};
 use rand::RngExt;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -91,10 +91,10 @@ impl Default for UltrasoundStudy {
         // docs/PERFORMANCE.md): one comparison per frame, a few epochs.
         s.vae.train.epochs = 8;
         s.ml_ptr.images.epochs = 3;
-        s.ml_ptr.pairs.pairs = Some(4000);
+        s.ml_ptr.pairs.count = Some(4000);
         s.ml_ptr_vae.train.epochs = 3;
-        s.ml_ptr_vae.pairs.pairs = Some(4000);
-        s.latent.gp_ptr.pairs.pairs = Some(8000);
+        s.ml_ptr_vae.pairs.count = Some(4000);
+        s.latent.gp_ptr.pairs.count = Some(8000);
         s.latent.trex.epochs = 200;
         s.scan.grid = [11, 11, 7];
         s.scan.random_candidates = 300;
@@ -116,11 +116,11 @@ impl UltrasoundStudy {
         s.vae.train.batch = 16;
         s.ml_ptr.images.epochs = 1;
         s.ml_ptr.images.batch = 32;
-        s.ml_ptr.pairs.pairs = Some(200);
+        s.ml_ptr.pairs.count = Some(200);
         s.ml_ptr_vae.train.epochs = 1;
         s.ml_ptr_vae.train.batch = 32;
-        s.ml_ptr_vae.pairs.pairs = Some(200);
-        s.latent.gp_ptr.pairs.pairs = Some(300);
+        s.ml_ptr_vae.pairs.count = Some(200);
+        s.latent.gp_ptr.pairs.count = Some(300);
         s.latent.gp_ptr.advi.max_iterations = 300;
         s.latent.trex.epochs = 5;
         s.latent.trex.pairs = 100;
@@ -136,6 +136,23 @@ impl UltrasoundStudy {
     }
 
     fn resolve(&self) -> Result<Self> {
+        // One image size for every net, set at the top: a different one inside a section would
+        // be overridden, so it is refused (the default or the top-level value are accepted).
+        let default_side = VaeConfig::default().vae.image_size;
+        for (section, side) in [
+            ("[vae.vae]", self.vae.vae.image_size),
+            ("[latent.vae.vae]", self.latent.vae.vae.image_size),
+            ("[ml_ptr.vae]", self.ml_ptr.vae.image_size),
+            ("[ml_ptr_vae.vae]", self.ml_ptr_vae.vae.image_size),
+        ] {
+            if side != self.image_size && side != default_side {
+                bail!(
+                    "{section} image_size = {side} is not read: the study's nets all take image_size = {} (set it at the top)",
+                    self.image_size
+                );
+            }
+        }
+        check_scan_box(&self.scan)?;
         let mut s = self.clone();
         s.vae.vae.image_size = self.image_size;
         s.latent.vae.vae.image_size = self.image_size;
@@ -224,13 +241,27 @@ pub struct ScanOutcome {
     pub policy: BayesOptUcb,
 }
 
-/// One BO-UCB scanning trial of `model` on `phantom`, over its search volume.
+/// Refuses `[scan] lower`/`upper` other than the defaults: a scanning trial searches the
+/// phantom's own search volume, so a box set there would be ignored.
+pub fn check_scan_box(config: &BayesOptConfig) -> Result<()> {
+    let default = BayesOptConfig::default();
+    if config.lower != default.lower || config.upper != default.upper {
+        bail!(
+            "[scan] lower/upper are not read: a scan searches the phantom's search volume (50 × 50 mm around the target, 15 mm above to 15 mm below the surface); remove them"
+        );
+    }
+    Ok(())
+}
+
+/// One BO-UCB scanning trial of `model` on `phantom`, over its search volume (`config`'s box
+/// must be the default, [`check_scan_box`]).
 pub fn scan_trial(
     model: &dyn RewardModel,
     phantom: &UltrasoundPhantom,
     config: &BayesOptConfig,
     seed: u64,
 ) -> Result<ScanOutcome> {
+    check_scan_box(config)?;
     let (lo, hi) = phantom.search_volume();
     let cfg = BayesOptConfig { lower: lo, upper: hi, ..config.clone() };
     let mut bo = BayesOptUcb::new(cfg, seed)?;
@@ -274,7 +305,7 @@ pub fn run_study(study: &UltrasoundStudy, seed: u64, say: &(dyn Fn(&str) + Sync)
     let mut models: Vec<(String, SavedModel)> = Vec::new();
     let latent_methods = [
         ("GP-PTR-VAE*", LatentKind::GpPtr),
-        ("LTR (VAE*)", LatentKind::Ltr),
+        ("LTR (VAE*)", LatentKind::GpLtr),
         ("T-REX-VAE*", LatentKind::Trex),
         ("GP-ME-VAE*", LatentKind::GpMe),
         ("Deep-ME-VAE*", LatentKind::DeepMe),

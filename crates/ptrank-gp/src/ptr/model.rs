@@ -30,6 +30,7 @@
 
 use faer::Mat;
 use ndarray::{Array1, Array2, ArrayView2};
+use ptrank_core::RowComparison;
 use rand::{Rng, RngExt};
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
@@ -64,24 +65,13 @@ impl Default for PtrPriors {
     }
 }
 
-/// One comparison between unique states: `sign = +1` when state `j` is preferred to `i`.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct StatePair {
-    /// First state.
-    pub i: usize,
-    /// Second state.
-    pub j: usize,
-    /// `+1` when `j` is preferred (`g = 1`), `−1` otherwise.
-    pub sign: f64,
-}
-
 /// Unique latent states and the comparisons between them.
 #[derive(Debug, Clone)]
 pub struct PtrProblem {
     /// Unique states, `N × d`.
     pub x: Array2<f64>,
     /// Comparisons between rows of `x`.
-    pub pairs: Vec<StatePair>,
+    pub pairs: Vec<RowComparison>,
     /// Pairwise Euclidean distances between rows of `x`.
     pub(crate) dist: Mat<f64>,
 }
@@ -111,7 +101,7 @@ impl PtrProblem {
             if a >= n || b >= n {
                 return Err(Error::InvalidInput(format!("comparison {idx} names state {} of {n}", a.max(b))));
             }
-            pairs.push(StatePair { i: map[a], j: map[b], sign: if g { 1.0 } else { -1.0 } });
+            pairs.push(RowComparison { first: map[a], second: map[b], g });
         }
         if pairs.is_empty() {
             return Err(Error::InvalidInput("no comparisons to fit".into()));
@@ -314,17 +304,17 @@ impl<'a> PtrElbo<'a> {
         let n = mu.len();
         let (mut value, mut d_mu, mut d_s2) = (0.0, vec![0.0; n], vec![0.0; n]);
         for p in &self.problem.pairs {
-            if p.i == p.j {
+            if p.first == p.second {
                 value += log_sigmoid(0.0);
                 continue;
             }
-            let m = p.sign * (mu[p.j] - mu[p.i]);
-            let (v, gm, gv) = self.quadrature.expected_log_sigmoid(m, s2[p.i] + s2[p.j]);
+            let m = p.sign() * (mu[p.second] - mu[p.first]);
+            let (v, gm, gv) = self.quadrature.expected_log_sigmoid(m, s2[p.first] + s2[p.second]);
             value += v;
-            d_mu[p.j] += p.sign * gm;
-            d_mu[p.i] -= p.sign * gm;
-            d_s2[p.i] += gv;
-            d_s2[p.j] += gv;
+            d_mu[p.second] += p.sign() * gm;
+            d_mu[p.first] -= p.sign() * gm;
+            d_s2[p.first] += gv;
+            d_s2[p.second] += gv;
         }
         (value, d_mu, d_s2)
     }
@@ -334,11 +324,11 @@ impl<'a> PtrElbo<'a> {
         let mut value = 0.0;
         let mut grad = vec![0.0; r.len()];
         for p in &self.problem.pairs {
-            let d = p.sign * (r[p.j] - r[p.i]);
+            let d = p.sign() * (r[p.second] - r[p.first]);
             value += log_sigmoid(d);
-            let g = p.sign * sigmoid(-d);
-            grad[p.j] += g;
-            grad[p.i] -= g;
+            let g = p.sign() * sigmoid(-d);
+            grad[p.second] += g;
+            grad[p.first] -= g;
         }
         (value, grad)
     }

@@ -87,8 +87,8 @@ fn duplicates_share_one_reward() {
     let x = ndarray::array![[0.0], [1.0], [0.0], [2.0], [-0.0]];
     let p = PtrProblem::new(x.view(), &[(0, 1, true), (2, 3, true), (4, 1, true)]).unwrap();
     assert_eq!(p.n(), 3);
-    assert_eq!(p.pairs[1].i, 0);
-    assert_eq!(p.pairs[2].i, 0);
+    assert_eq!(p.pairs[1].first, 0);
+    assert_eq!(p.pairs[2].first, 0);
 }
 
 fn monotone_fit(family: Family, iters: usize) -> f64 {
@@ -190,4 +190,70 @@ fn convergence_check_stops_early_at_the_long_run_posterior() {
     assert!(rho > 0.98, "early vs long Spearman {rho}");
     let tail = |p: &PtrPosterior| p.elbo_trace[p.elbo_trace.len() - 100..].iter().sum::<f64>() / 100.0;
     assert!(tail(&early) > tail(&long) - 3.0, "early ELBO {} vs long {}", tail(&early), tail(&long));
+}
+
+#[test]
+fn dense_elbo_equals_a_brute_force_monte_carlo_estimate() {
+    use crate::kernel::Kernel;
+    use crate::linalg::Cholesky;
+    use crate::quadrature::log_sigmoid;
+    use faer::Mat;
+    use rand_distr::{Distribution, StandardNormal};
+
+    let xs = [-1.1, -0.3, 0.4, 1.2];
+    let n = xs.len();
+    let x = Array2::from_shape_vec((n, 1), xs.to_vec()).unwrap();
+    let pairs = [(0, 1, true), (1, 2, true), (0, 3, true), (3, 2, false), (2, 1, true), (0, 2, true)];
+    let problem = PtrProblem::new(x.view(), &pairs).unwrap();
+    let priors = PtrPriors::default();
+    let elbo = PtrElbo::new(&problem, priors, 20);
+    let lay = MeanFieldLayout { n };
+    let mut params = vec![0.0; lay.len()];
+    params[MeanFieldLayout::M_L] = 1.2f64.ln();
+    params[MeanFieldLayout::W_L] = 0.3f64.ln();
+    let (m_s, mu) = ([-1.0, -0.5, -1.5, -0.8], [-0.5, 0.1, 0.4, 0.9]);
+    for i in 0..n {
+        params[lay.m_s().start + i] = m_s[i];
+        params[lay.w_s().start + i] = 0.4f64.ln();
+        params[lay.mu().start + i] = mu[i];
+        params[lay.w_r().start + i] = 0.5f64.ln();
+    }
+    let mean_se = |v: &[f64]| {
+        let m = v.iter().sum::<f64>() / v.len() as f64;
+        let var = v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (v.len() - 1) as f64;
+        (m, (var / v.len() as f64).sqrt())
+    };
+    // Our estimator: r integrated in closed form and by quadrature, hyperparameters sampled.
+    let mut rng = rng_from_seed(11);
+    let ours: Vec<f64> = (0..20_000)
+        .map(|_| elbo.mean_field(&params, &elbo.draw_eps(Family::MeanField, 1, 0, &mut rng)).unwrap().0)
+        .collect();
+    // Brute force: every coordinate z = (log l, log σ², r) drawn from q, and
+    // log p(g | r) + log N(r; 0, K_l + Σ) + log p(log l) + Σ log p(log σ²ᵢ) − log q(z).
+    let log_normal =
+        |v: f64, m: f64, s: f64| -0.5 * ((v - m) / s).powi(2) - s.ln() - 0.5 * (2.0 * std::f64::consts::PI).ln();
+    let draw = |rng: &mut dyn rand::Rng| -> f64 { StandardNormal.sample(rng) };
+    let brute: Vec<f64> = (0..200_000)
+        .map(|_| {
+            let ul = 1.2f64.ln() + 0.3 * draw(&mut rng);
+            let us: Vec<f64> = (0..n).map(|i| m_s[i] + 0.4 * draw(&mut rng)).collect();
+            let r: Vec<f64> = (0..n).map(|i| mu[i] + 0.5 * draw(&mut rng)).collect();
+            let mut log_q = log_normal(ul, 1.2f64.ln(), 0.3);
+            log_q += (0..n).map(|i| log_normal(us[i], m_s[i], 0.4) + log_normal(r[i], mu[i], 0.5)).sum::<f64>();
+            let lik: f64 = pairs.iter().map(|&(a, b, g)| log_sigmoid(if g { 1.0 } else { -1.0 } * (r[b] - r[a]))).sum();
+            let k = Kernel { kind: priors.kernel, log_lengthscale: ul, log_variance: 0.0 };
+            let c = Mat::from_fn(n, n, |i, j| k.eval((xs[i] - xs[j]).abs()) + if i == j { us[i].exp() } else { 0.0 });
+            let chol = Cholesky::new(&c, "test").unwrap();
+            let a = chol.solve_vec(&r);
+            let quad: f64 = r.iter().zip(&a).map(|(r, a)| r * a).sum();
+            let log_prior_r = -0.5 * quad - 0.5 * chol.log_det() - 0.5 * n as f64 * (2.0 * std::f64::consts::PI).ln();
+            let hyper = priors.lengthscale.log_density_of_log(ul).0
+                + us.iter().map(|&u| priors.noise.log_density_of_log(u).0).sum::<f64>();
+            lik + log_prior_r + hyper - log_q
+        })
+        .collect();
+    let ((a, sa), (b, sb)) = (mean_se(&ours), mean_se(&brute));
+    let tol = 4.0 * (sa * sa + sb * sb).sqrt();
+    assert!((a - b).abs() < tol, "ELBO estimator {a} ± {sa} vs brute-force Monte Carlo {b} ± {sb}");
+    assert!(tol < 0.01 * b.abs(), "the check is too loose to mean anything: ± {tol} on {b}");
 }

@@ -1,0 +1,739 @@
+//! Inducing-point GP-PTR for 10⁴–10⁵ states: the stochastic variational GP of Hensman et al.
+//! (2013, 2015) with the PTR likelihood, fitted on minibatches of comparisons.
+//!
+//! # Model
+//! The same model as the dense variant, written as `r = f(x) + ε`: `f ~ GP(0, k_l)` (unit-amplitude
+//! kernel, `l ~ Gamma(2, 0.5)`), `εᵢ ~ N(0, σ²ᵢ)` with `σ²ᵢ ~ HalfCauchy(1)` per state, and
+//! `g ~ Bernoulli(sigmoid(r_j − r_i))`. Marginally `r ~ N(0, K_l + Σ)`, the dense model.
+//!
+//! # Variational family
+//! - `M` inducing inputs `Z` (k-means++ and Lloyd iterations on the states), **whitened**
+//!   inducing values `u = L_z v` with `L_z L_zᵀ = K_zz` and `q(v) = N(m, S Sᵀ)`, `S` lower
+//!   triangular (full rank over M). Then `q(f_i) = N(a_iᵀ m, k_ii − a_iᵀ a_i + ‖Sᵀ a_i‖²)` with
+//!   `a_i = L_z⁻¹ k_z(x_i)`, and the KL to the prior is `KL(N(m, SSᵀ) ‖ N(0, I))`, free of `l`.
+//!   Whitening makes that KL simple and conditions the optimisation far better than `q(u)`.
+//! - The noise `ε` is integrated exactly inside each comparison: `r_j − r_i` is Gaussian with
+//!   variance `Var(f_j − f_i) + σ²_i + σ²_j`, and its expected log-sigmoid is a 1-D Gauss–Hermite
+//!   integral, as in the dense variant.
+//! - **Per-state noise at large N**: `q(log σ²ᵢ) = N(mᵢ, sᵢ²)` for every state, sampled by
+//!   reparameterisation. That is `2N` parameters and `O(N)` work per step — linear, small next
+//!   to the `O(B·M² + M³)` of the comparisons; the prior and entropy terms of all `N` states are
+//!   computed exactly each step, only the likelihood is minibatched.
+//! - `q(log l) = N(m_l, s_l²)`, one reparameterised draw per step. Its gradient goes through the
+//!   Cholesky of `K_zz` and every `a_i`; we take it by a central difference of the minibatch
+//!   likelihood at the same draws (two more evaluations per step, `h = 1e-4`), which is exact
+//!   to `O(h²)` and far simpler than differentiating a Cholesky. Every other block has analytic
+//!   gradients (checked against finite differences in the tests).
+//!
+//! # The estimator
+//! The value leaves out the constant `½(1 + ln 2π)` of each of the `N + 1` hyperparameter
+//! Gaussians' entropies (the dense ELBO includes it): add `(N + 1)·½(1 + ln 2π)` to compare the two
+//! (the test `at_m_equal_n_with_inducing_inputs_at_the_states_the_elbo_is_the_dense_one` does).
+//! Comparisons are drawn uniformly with replacement, `B` per step; the likelihood sum is scaled
+//! by `P / B`, which makes the ELBO estimate unbiased for any `B` (tested). One step costs one
+//! `M × M` Cholesky, one triangular solve with `B` right-hand sides and two `M × M × B`
+//! products — `O(M³ + B·M²)`, independent of `N`.
+
+use faer::Mat;
+use ndarray::{Array1, Array2, ArrayView2};
+use rand::{Rng, RngExt};
+use rand_distr::{Distribution, StandardNormal};
+use serde::{Deserialize, Serialize};
+
+use super::fit::{Schedule, lengthscale_start, stochastic_ascent};
+use super::model::{PtrPriors, PtrProblem};
+use crate::kernel::Kernel;
+use crate::linalg::Cholesky;
+use crate::optim::OptimizerKind;
+use crate::quadrature::GaussHermite;
+use crate::{Error, Result};
+use ptrank_core::Observer;
+
+/// Settings of the inducing-point fit.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct InducingConfig {
+    /// Number of inducing points `M` (capped at the number of distinct states); `inducing` in
+    /// model folders written before the rename.
+    #[serde(alias = "inducing")]
+    pub points: usize,
+    /// Comparisons per step `B`.
+    pub batch: usize,
+    /// Lloyd iterations after k-means++ seeding of the inducing inputs.
+    pub kmeans_iterations: usize,
+    /// Adam learning rate.
+    pub learning_rate: f64,
+    /// Most steps.
+    pub max_iterations: usize,
+    /// Gauss–Hermite nodes.
+    pub quadrature_nodes: usize,
+    /// Steps per convergence window.
+    pub window: usize,
+    /// Relative tolerance of the convergence check (as for dense ADVI); 0 disables it.
+    pub tolerance: f64,
+    /// Jitter added to the diagonal of `K_zz`.
+    pub jitter: f64,
+}
+
+impl Default for InducingConfig {
+    fn default() -> Self {
+        Self {
+            points: 256,
+            batch: 256,
+            kmeans_iterations: 10,
+            learning_rate: 0.02,
+            max_iterations: 5000,
+            quadrature_nodes: 20,
+            window: 100,
+            tolerance: 1e-4,
+            jitter: 1e-6,
+        }
+    }
+}
+
+impl InducingConfig {
+    /// Checks ranges.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |m: &str| Err(Error::InvalidConfig(format!("inducing-point GP-PTR: {m}")));
+        if self.points == 0 || self.batch == 0 || self.max_iterations == 0 || self.window == 0 {
+            return bad("inducing, batch, max_iterations and window must be at least 1");
+        }
+        if !(self.learning_rate > 0.0 && self.learning_rate.is_finite()) {
+            return bad("learning_rate must be positive");
+        }
+        if self.quadrature_nodes < 2 {
+            return bad("quadrature_nodes must be at least 2");
+        }
+        if self.tolerance.is_nan() || self.tolerance < 0.0 || self.jitter.is_nan() || self.jitter <= 0.0 {
+            return bad("tolerance must be non-negative and jitter positive");
+        }
+        Ok(())
+    }
+}
+
+/// Parameter layout: `[m_l, w_l, m (M), S packed lower by rows (diagonal as log), m_s (N), w_s (N)]`.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Layout {
+    m: usize,
+    n: usize,
+}
+
+impl Layout {
+    const M_L: usize = 0;
+    const W_L: usize = 1;
+    fn mean(&self) -> std::ops::Range<usize> {
+        2..2 + self.m
+    }
+    fn s_start(&self) -> usize {
+        2 + self.m
+    }
+    /// Index of `S[k][l]`, `l ≤ k`.
+    fn s(&self, k: usize, l: usize) -> usize {
+        self.s_start() + k * (k + 1) / 2 + l
+    }
+    fn m_s(&self) -> std::ops::Range<usize> {
+        let a = self.s_start() + self.m * (self.m + 1) / 2;
+        a..a + self.n
+    }
+    fn w_s(&self) -> std::ops::Range<usize> {
+        let a = self.m_s().end;
+        a..a + self.n
+    }
+    fn len(&self) -> usize {
+        self.w_s().end
+    }
+}
+
+/// The inducing-point ELBO of a problem: inducing inputs, priors, quadrature.
+pub struct InducingElbo<'a> {
+    problem: &'a PtrProblem,
+    priors: PtrPriors,
+    z: Array2<f64>,
+    quadrature: GaussHermite,
+    jitter: f64,
+    lay: Layout,
+}
+
+/// Gradients of the minibatch likelihood: in `m`, in `S` (dense lower), and per state in `σ²`.
+type LikGrad = (Vec<f64>, Mat<f64>, Vec<(usize, f64)>);
+
+/// The random draws of one step: the length-scale and noise normals, and the comparison batch.
+pub struct Draws {
+    eps_l: f64,
+    eps_s: Vec<f64>,
+    batch: Vec<usize>,
+}
+
+fn sq_dist(a: ndarray::ArrayView1<'_, f64>, b: ndarray::ArrayView1<'_, f64>) -> f64 {
+    a.iter().zip(b).map(|(x, y)| (x - y).powi(2)).sum()
+}
+
+impl<'a> InducingElbo<'a> {
+    /// An ELBO with inducing inputs `z` (`M × d`).
+    pub fn new(problem: &'a PtrProblem, priors: PtrPriors, z: Array2<f64>, nodes: usize, jitter: f64) -> Self {
+        let lay = Layout { m: z.nrows(), n: problem.n() };
+        Self { problem, priors, z, quadrature: GaussHermite::new(nodes), jitter, lay }
+    }
+
+    /// Number of parameters.
+    pub fn len(&self) -> usize {
+        self.lay.len()
+    }
+
+    /// Whether there are no parameters (never: the layout has at least the length scale).
+    pub fn is_empty(&self) -> bool {
+        false
+    }
+
+    /// Draws one step's randomness with `batch` comparisons.
+    pub fn draw(&self, batch: usize, rng: &mut dyn Rng) -> Draws {
+        let p = self.problem.pairs.len();
+        Draws {
+            eps_l: StandardNormal.sample(&mut *rng),
+            eps_s: (0..self.lay.n).map(|_| StandardNormal.sample(&mut *rng)).collect(),
+            batch: (0..batch).map(|_| rng.random_range(0..p)).collect(),
+        }
+    }
+
+    /// Draws that use every comparison once (the full ELBO, for checks).
+    pub fn draw_full(&self, rng: &mut dyn Rng) -> Draws {
+        let mut d = self.draw(0, rng);
+        d.batch = (0..self.problem.pairs.len()).collect();
+        d
+    }
+
+    fn kernel(&self, ul: f64) -> Kernel {
+        Kernel { kind: self.priors.kernel, log_lengthscale: ul, log_variance: 0.0 }
+    }
+
+    fn kzz_chol(&self, ul: f64) -> Result<Cholesky> {
+        kzz_cholesky(&self.z, self.kernel(ul), self.jitter)
+    }
+
+    /// `S` as a dense lower-triangular matrix.
+    fn s_matrix(&self, p: &[f64]) -> Mat<f64> {
+        let m = self.lay.m;
+        Mat::from_fn(m, m, |k, l| {
+            if l > k {
+                0.0
+            } else if l == k {
+                p[self.lay.s(k, k)].exp()
+            } else {
+                p[self.lay.s(k, l)]
+            }
+        })
+    }
+
+    /// The minibatch likelihood `(P/B) Σ E[log σ(sign·(r_j − r_i))]` at length scale `e^{ul}` and
+    /// noise variances `sigma2`, with gradients in `m`, `S` (dense lower) and `σ²` when `grad`.
+    fn likelihood(
+        &self,
+        ul: f64,
+        p: &[f64],
+        s: &Mat<f64>,
+        sigma2: &[f64],
+        batch: &[usize],
+        grad: bool,
+    ) -> Result<(f64, Option<LikGrad>)> {
+        let m = self.lay.m;
+        let b = batch.len();
+        if b == 0 {
+            return Ok((0.0, grad.then(|| (vec![0.0; m], Mat::zeros(m, m), Vec::new()))));
+        }
+        let k = self.kernel(ul);
+        let chol = self.kzz_chol(ul)?;
+        let x = &self.problem.x;
+        // Columns k_z(x_j) − k_z(x_i), and the prior variance of f_j − f_i.
+        let mut da = Mat::<f64>::zeros(m, b);
+        let mut prior_var = vec![0.0; b];
+        for (c, &q) in batch.iter().enumerate() {
+            let pr = &self.problem.pairs[q];
+            for r in 0..m {
+                let kj = k.eval(sq_dist(self.z.row(r), x.row(pr.second)).sqrt());
+                let ki = k.eval(sq_dist(self.z.row(r), x.row(pr.first)).sqrt());
+                da[(r, c)] = kj - ki;
+            }
+            let kij = k.eval(sq_dist(x.row(pr.first), x.row(pr.second)).sqrt());
+            prior_var[c] = 2.0 - 2.0 * kij;
+        }
+        // Δa = L⁻¹ (k_zj − k_zi), Δb = Sᵀ Δa.
+        let da = chol.solve_lower(&da);
+        let db = s.transpose() * &da;
+        let mean = &p[self.lay.mean()];
+        let scale = self.problem.pairs.len() as f64 / b as f64;
+        let mut value = 0.0;
+        let mut gm_col = vec![0.0; b];
+        let mut gv_col = vec![0.0; b];
+        let mut g_sigma = Vec::with_capacity(if grad { 2 * b } else { 0 });
+        for (c, &q) in batch.iter().enumerate() {
+            let pr = &self.problem.pairs[q];
+            if pr.first == pr.second {
+                value += scale * crate::quadrature::log_sigmoid(0.0);
+                continue;
+            }
+            let (mut a2, mut b2, mut mu) = (0.0, 0.0, 0.0);
+            for r in 0..m {
+                a2 += da[(r, c)] * da[(r, c)];
+                b2 += db[(r, c)] * db[(r, c)];
+                mu += da[(r, c)] * mean[r];
+            }
+            let var = (prior_var[c] - a2).max(0.0) + b2 + sigma2[pr.first] + sigma2[pr.second];
+            let (v, gm, gv) = self.quadrature.expected_log_sigmoid(pr.sign() * mu, var);
+            value += scale * v;
+            if grad {
+                gm_col[c] = scale * gm * pr.sign();
+                gv_col[c] = scale * gv;
+                g_sigma.push((pr.first, scale * gv));
+                g_sigma.push((pr.second, scale * gv));
+            }
+        }
+        if !grad {
+            return Ok((value, None));
+        }
+        let g_mean: Vec<f64> = (0..m).map(|r| (0..b).map(|c| da[(r, c)] * gm_col[c]).sum()).collect();
+        // ∂‖SᵀΔa‖²/∂S = 2 Δa Δbᵀ, summed with weights gv.
+        let weighted = Mat::from_fn(m, b, |r, c| 2.0 * gv_col[c] * da[(r, c)]);
+        let g_s = &weighted * db.transpose();
+        Ok((value, Some((g_mean, g_s, g_sigma))))
+    }
+
+    /// ELBO estimate and gradient at `p` for the draws `d`.
+    pub fn eval(&self, p: &[f64], d: &Draws) -> Result<(f64, Vec<f64>)> {
+        let lay = self.lay;
+        let mut grad = vec![0.0; lay.len()];
+        let (m_l, w_l) = (p[Layout::M_L], p[Layout::W_L]);
+        let ul = m_l + w_l.exp() * d.eps_l;
+        if !ul.is_finite() {
+            return Err(Error::Diverged("the length-scale draw is not finite".into()));
+        }
+        let m_s = &p[lay.m_s()];
+        let w_s = &p[lay.w_s()];
+        let us: Vec<f64> = (0..lay.n).map(|i| m_s[i] + w_s[i].exp() * d.eps_s[i]).collect();
+        let sigma2: Vec<f64> = us.iter().map(|u| u.exp()).collect();
+        let s = self.s_matrix(p);
+        let (lik, g) = self.likelihood(ul, p, &s, &sigma2, &d.batch, true)?;
+        let mut value = lik;
+        let Some((g_mean, g_s, g_sigma)) = g else { unreachable!("gradients were requested") };
+        // Length scale: central difference of the likelihood at the same draws.
+        let h = 1e-4;
+        let up = self.likelihood(ul + h, p, &s, &sigma2, &d.batch, false)?.0;
+        let dn = self.likelihood(ul - h, p, &s, &sigma2, &d.batch, false)?.0;
+        let (lp, glp) = self.priors.lengthscale.log_density_of_log(ul);
+        value += lp;
+        let g_ul = (up - dn) / (2.0 * h) + glp;
+        grad[Layout::M_L] = g_ul;
+        grad[Layout::W_L] = g_ul * d.eps_l * w_l.exp() + 1.0;
+        value += w_l;
+        // KL(N(m, SSᵀ) ‖ N(0, I)) = ½(‖S‖² + ‖m‖² − M) − Σ log S_kk.
+        let mut kl = -0.5 * lay.m as f64;
+        for (r, g) in lay.mean().zip(&g_mean) {
+            kl += 0.5 * p[r] * p[r];
+            grad[r] = g - p[r];
+        }
+        for k in 0..lay.m {
+            for l in 0..=k {
+                let idx = lay.s(k, l);
+                let skl = s[(k, l)];
+                kl += 0.5 * skl * skl;
+                let mut gk = g_s[(k, l)] - skl;
+                if k == l {
+                    kl -= p[idx];
+                    gk = gk * skl + 1.0;
+                }
+                grad[idx] = gk;
+            }
+        }
+        value -= kl;
+        // Noise: likelihood gradient through σ² = e^u, the HalfCauchy prior (with Jacobian) and
+        // the entropy of every state's q(log σ²).
+        let mut g_u = vec![0.0; lay.n];
+        for (i, g) in g_sigma {
+            g_u[i] += g * sigma2[i];
+        }
+        let (ms0, ws0) = (lay.m_s().start, lay.w_s().start);
+        for i in 0..lay.n {
+            let (pv, pg) = self.priors.noise.log_density_of_log(us[i]);
+            value += pv + w_s[i];
+            let gu = g_u[i] + pg;
+            grad[ms0 + i] = gu;
+            grad[ws0 + i] = gu * d.eps_s[i] * w_s[i].exp() + 1.0;
+        }
+        Ok((value, grad))
+    }
+
+    /// Starting parameters: `l` at its prior mode, noise 1, `q(v)` at the prior scaled by 0.1.
+    fn initial(&self) -> Vec<f64> {
+        let lay = self.lay;
+        let mut p = vec![0.0; lay.len()];
+        p[Layout::M_L] = lengthscale_start(self.priors.lengthscale).ln();
+        p[Layout::W_L] = 0.1f64.ln();
+        for k in 0..lay.m {
+            p[lay.s(k, k)] = 0.1f64.ln();
+        }
+        for i in lay.w_s() {
+            p[i] = 0.1f64.ln();
+        }
+        p
+    }
+}
+
+/// The Cholesky factor of `K_zz + jitter·I`.
+fn kzz_cholesky(z: &Array2<f64>, k: Kernel, jitter: f64) -> Result<Cholesky> {
+    let m = z.nrows();
+    let mut kzz = Mat::<f64>::zeros(m, m);
+    for i in 0..m {
+        for j in 0..=i {
+            let v = k.eval(sq_dist(z.row(i), z.row(j)).sqrt());
+            kzz[(i, j)] = v;
+            kzz[(j, i)] = v;
+        }
+        kzz[(i, i)] += jitter;
+    }
+    Cholesky::new(&kzz, "the inducing covariance K_zz")
+}
+
+/// Inducing inputs: k-means++ seeding then Lloyd iterations on the rows of `x` (seeded).
+pub fn kmeans_inducing(x: ArrayView2<'_, f64>, m: usize, iterations: usize, rng: &mut dyn Rng) -> Array2<f64> {
+    let n = x.nrows();
+    let m = m.min(n).max(1);
+    if m == n {
+        return x.to_owned();
+    }
+    let mut centres: Vec<usize> = vec![rng.random_range(0..n)];
+    let mut d2: Vec<f64> = (0..n).map(|i| sq_dist(x.row(i), x.row(centres[0]))).collect();
+    while centres.len() < m {
+        let total: f64 = d2.iter().sum();
+        let next = if total > 0.0 {
+            let mut u = rng.random::<f64>() * total;
+            // Rounding can run past the end: fall back to the last state not yet a centre.
+            let mut pick = d2.iter().rposition(|v| *v > 0.0).unwrap_or(n - 1);
+            for (i, v) in d2.iter().enumerate() {
+                if *v > 0.0 && u < *v {
+                    pick = i;
+                    break;
+                }
+                u -= v;
+            }
+            pick
+        } else {
+            rng.random_range(0..n)
+        };
+        centres.push(next);
+        for (i, v) in d2.iter_mut().enumerate() {
+            *v = v.min(sq_dist(x.row(i), x.row(next)));
+        }
+    }
+    let mut z = Array2::from_shape_fn((m, x.ncols()), |(c, k)| x[[centres[c], k]]);
+    for _ in 0..iterations {
+        let mut sums = Array2::<f64>::zeros(z.raw_dim());
+        let mut counts = vec![0usize; m];
+        for i in 0..n {
+            let best = (0..m)
+                .map(|c| (c, sq_dist(x.row(i), z.row(c))))
+                .fold((0, f64::INFINITY), |a, b| if b.1 < a.1 { b } else { a })
+                .0;
+            counts[best] += 1;
+            let mut row = sums.row_mut(best);
+            row += &x.row(i);
+        }
+        for (c, &count) in counts.iter().enumerate() {
+            if count > 0 {
+                let mut row = z.row_mut(c);
+                row.assign(&(&sums.row(c) / count as f64));
+            }
+        }
+    }
+    z
+}
+
+/// A fitted inducing-point posterior.
+#[derive(Debug, Clone, PartialEq)]
+pub struct InducingPosterior {
+    /// The model's kernel and priors.
+    pub priors: PtrPriors,
+    /// Inducing inputs, `M × d`.
+    pub z: Array2<f64>,
+    /// Variational mean and sd of `log l`.
+    pub log_lengthscale: (f64, f64),
+    /// Whitened inducing mean `m`.
+    pub mean: Array1<f64>,
+    /// Lower-triangular `S` of `q(v) = N(m, SSᵀ)`.
+    pub scale: Array2<f64>,
+    /// Variational means of `log σ²ᵢ` at the distinct training states.
+    pub log_noise_mean: Array1<f64>,
+    /// ELBO estimate at every step.
+    pub elbo_trace: Vec<f64>,
+    /// Whether the convergence check stopped the fit.
+    pub converged: bool,
+}
+
+/// Fits inducing-point GP-PTR.
+pub fn fit_inducing(
+    problem: &PtrProblem,
+    priors: &PtrPriors,
+    config: &InducingConfig,
+    rng: &mut dyn Rng,
+    observer: &mut dyn Observer,
+) -> Result<InducingPosterior> {
+    config.validate()?;
+    for p in [priors.lengthscale, priors.noise] {
+        p.validate().map_err(Error::InvalidConfig)?;
+    }
+    let z = kmeans_inducing(problem.x.view(), config.points, config.kmeans_iterations, rng);
+    let elbo = InducingElbo::new(problem, *priors, z, config.quadrature_nodes, config.jitter);
+    let batch = config.batch.min(problem.pairs.len().max(1));
+    let schedule = Schedule {
+        optimizer: OptimizerKind::Adam,
+        learning_rate: config.learning_rate,
+        max_iterations: config.max_iterations,
+        window: config.window,
+        tolerance: config.tolerance,
+        label: "inducing-point ADVI",
+    };
+    let (p, trace, converged) = stochastic_ascent(elbo.initial(), &schedule, observer, |params| {
+        let d = elbo.draw(batch, rng);
+        elbo.eval(params, &d)
+    })?;
+    let lay = elbo.lay;
+    let s = elbo.s_matrix(&p);
+    Ok(InducingPosterior {
+        priors: *priors,
+        z: elbo.z.clone(),
+        log_lengthscale: (p[Layout::M_L], p[Layout::W_L].exp()),
+        mean: p[lay.mean()].iter().copied().collect(),
+        scale: Array2::from_shape_fn((lay.m, lay.m), |(k, l)| s[(k, l)]),
+        log_noise_mean: p[lay.m_s()].iter().copied().collect(),
+        elbo_trace: trace,
+        converged,
+    })
+}
+
+/// Predictions of an inducing-point posterior: `f(x)` given `q(v)`, hyperparameters at their variational
+/// medians (as the dense predictor).
+#[derive(Debug, Clone)]
+pub struct InducingPredictor {
+    post: InducingPosterior,
+    chol: Cholesky,
+    jitter: f64,
+}
+
+impl InducingPredictor {
+    /// Prepares the Cholesky of `K_zz`.
+    pub fn new(post: InducingPosterior, jitter: f64) -> Result<Self> {
+        let k = Kernel { kind: post.priors.kernel, log_lengthscale: post.log_lengthscale.0, log_variance: 0.0 };
+        let chol = kzz_cholesky(&post.z, k, jitter)?;
+        Ok(Self { post, chol, jitter })
+    }
+
+    /// The posterior.
+    pub fn posterior(&self) -> &InducingPosterior {
+        &self.post
+    }
+
+    /// The jitter it was built with.
+    pub fn jitter(&self) -> f64 {
+        self.jitter
+    }
+
+    /// Mean and variance of the reward at the rows of `x`.
+    pub fn predict(&self, x: ArrayView2<'_, f64>) -> Result<(Array1<f64>, Array1<f64>)> {
+        let post = &self.post;
+        if x.ncols() != post.z.ncols() {
+            return Err(Error::InvalidInput(format!(
+                "states have {} dimensions, the model {}",
+                x.ncols(),
+                post.z.ncols()
+            )));
+        }
+        let k = Kernel { kind: post.priors.kernel, log_lengthscale: post.log_lengthscale.0, log_variance: 0.0 };
+        let (m, n) = (post.z.nrows(), x.nrows());
+        let kzx = Mat::from_fn(m, n, |r, c| k.eval(sq_dist(post.z.row(r), x.row(c)).sqrt()));
+        let a = self.chol.solve_lower(&kzx);
+        let s = Mat::from_fn(m, m, |i, j| post.scale[[i, j]]);
+        let b = s.transpose() * &a;
+        let mean = Array1::from_shape_fn(n, |c| (0..m).map(|r| a[(r, c)] * post.mean[r]).sum());
+        let var = Array1::from_shape_fn(n, |c| {
+            let (a2, b2): (f64, f64) =
+                (0..m).fold((0.0, 0.0), |(x2, y2), r| (x2 + a[(r, c)] * a[(r, c)], y2 + b[(r, c)] * b[(r, c)]));
+            (1.0 - a2).max(0.0) + b2
+        });
+        Ok((mean, var))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ptrank_core::{Silent, metrics::spearman_rho, rng_from_seed};
+
+    fn problem(n: usize, d: usize, seed: u64) -> PtrProblem {
+        let mut rng = rng_from_seed(seed);
+        let x = Array2::from_shape_fn((n, d), |_| rng.random_range(-1.5..1.5));
+        let pairs: Vec<(usize, usize, bool)> = (0..4 * n)
+            .map(|_| {
+                let (a, b) = (rng.random_range(0..n), rng.random_range(0..n));
+                (a, b, x[[b, 0]] > x[[a, 0]])
+            })
+            .collect();
+        PtrProblem::without_distances(x.view(), &pairs).unwrap()
+    }
+
+    #[test]
+    fn analytic_gradients_match_finite_differences() {
+        let prob = problem(12, 2, 1);
+        let mut rng = rng_from_seed(2);
+        let z = kmeans_inducing(prob.x.view(), 5, 3, &mut rng);
+        let elbo = InducingElbo::new(&prob, PtrPriors::default(), z, 20, 1e-6);
+        let p: Vec<f64> = (0..elbo.len()).map(|i| ((i as f64) * 0.61).sin() * 0.4).collect();
+        let d = elbo.draw(7, &mut rng);
+        let (_, g) = elbo.eval(&p, &d).unwrap();
+        let h = 1e-5;
+        for i in 0..elbo.len() {
+            let (mut up, mut dn) = (p.clone(), p.clone());
+            up[i] += h;
+            dn[i] -= h;
+            let fd = (elbo.eval(&up, &d).unwrap().0 - elbo.eval(&dn, &d).unwrap().0) / (2.0 * h);
+            assert!((fd - g[i]).abs() < 1e-4 * fd.abs().max(1.0), "param {i}: fd {fd} vs analytic {}", g[i]);
+        }
+    }
+
+    #[test]
+    fn minibatch_elbo_is_unbiased() {
+        let prob = problem(30, 2, 3);
+        let mut rng = rng_from_seed(4);
+        let z = kmeans_inducing(prob.x.view(), 8, 5, &mut rng);
+        let elbo = InducingElbo::new(&prob, PtrPriors::default(), z, 20, 1e-6);
+        let p: Vec<f64> = (0..elbo.len()).map(|i| ((i as f64) * 0.37).cos() * 0.3).collect();
+        let full_draw = elbo.draw_full(&mut rng);
+        let full = elbo.eval(&p, &full_draw).unwrap().0;
+        let draws = 3000;
+        let mut total = 0.0;
+        for _ in 0..draws {
+            let mut d = elbo.draw(10, &mut rng);
+            // Same hyperparameter draws, only the batch varies.
+            d.eps_l = full_draw.eps_l;
+            d.eps_s.clone_from(&full_draw.eps_s);
+            total += elbo.eval(&p, &d).unwrap().0;
+        }
+        let mean = total / draws as f64;
+        assert!((mean - full).abs() < 0.01 * full.abs(), "minibatch mean {mean} vs full {full}");
+    }
+
+    #[test]
+    fn kmeans_places_centres_in_each_cluster() {
+        let x = Array2::from_shape_fn((40, 1), |(i, _)| if i < 20 { i as f64 * 0.01 } else { 10.0 + i as f64 * 0.01 });
+        let z = kmeans_inducing(x.view(), 2, 5, &mut rng_from_seed(1));
+        let mut c: Vec<f64> = z.column(0).to_vec();
+        c.sort_by(f64::total_cmp);
+        assert!(c[0] < 1.0 && c[1] > 9.0, "{c:?}");
+    }
+
+    #[test]
+    fn with_every_state_inducing_it_agrees_with_dense_gp_ptr() {
+        let mut rng = rng_from_seed(8);
+        let n = 40;
+        let x: Array2<f64> = Array2::from_shape_fn((n, 2), |_| rng.random_range(-1.5..1.5));
+        let truth = |i: usize| (x[[i, 0]] - 0.3f64).powi(2) + x[[i, 1]] * 0.5;
+        let pairs: Vec<(usize, usize, bool)> = (0..8 * n)
+            .map(|_| {
+                let (a, b) = (rng.random_range(0..n), rng.random_range(0..n));
+                (a, b, truth(b) > truth(a))
+            })
+            .collect();
+        let dense_problem = PtrProblem::new(x.view(), &pairs).unwrap();
+        let inducing_problem = PtrProblem::without_distances(x.view(), &pairs).unwrap();
+        let priors = PtrPriors::default();
+        let dense = super::super::fit_ptr(
+            &dense_problem,
+            &priors,
+            &super::super::AdviConfig { tolerance: 0.0, max_iterations: 4000, ..Default::default() },
+            &mut rng_from_seed(1),
+            &mut Silent,
+        )
+        .unwrap();
+        let (dm, _) = super::super::PtrPredictor::new(dense).unwrap().predict(x.view()).unwrap();
+        let cfg = InducingConfig {
+            points: n,
+            batch: 4 * n,
+            tolerance: 0.0,
+            max_iterations: 4000,
+            ..InducingConfig::default()
+        };
+        let post = fit_inducing(&inducing_problem, &priors, &cfg, &mut rng_from_seed(1), &mut Silent).unwrap();
+        assert_eq!(post.z, x, "M = N puts the inducing inputs at the states");
+        let (sm, _) = InducingPredictor::new(post, cfg.jitter).unwrap().predict(x.view()).unwrap();
+        let rho = spearman_rho(dm.as_slice().unwrap(), sm.as_slice().unwrap()).unwrap();
+        assert!(rho >= 0.99, "inducing vs dense Spearman {rho}");
+    }
+
+    #[test]
+    fn at_m_equal_n_with_inducing_inputs_at_the_states_the_elbo_is_the_dense_one() {
+        // With the noise and the spread of the hyperparameters taken to zero, both families hold
+        // one Gaussian over r = f(X): the dense mean-field q(r) = N(μ, diag s²) and, with Z = X,
+        // the whitened q(v) = N(L⁻¹μ, S Sᵀ) for S = L⁻¹ diag(s), L Lᵀ = K_zz. Their ELBOs must
+        // agree in value, not only in the rank order of their posteriors.
+        use super::super::model::{Family, MeanFieldLayout, PtrElbo};
+        let xs = [-1.2, -0.4, 0.1, 0.9, 1.6];
+        let n = xs.len();
+        let x = Array2::from_shape_vec((n, 1), xs.to_vec()).unwrap();
+        let pairs = [(0, 1, true), (1, 2, true), (0, 3, true), (2, 4, true), (3, 1, true), (4, 0, false), (1, 4, true)];
+        let priors = PtrPriors::default();
+        let (ul, mu, s2) = (0.8f64.ln(), [-0.7, -0.2, 0.3, 0.2, 0.9], [0.3, 0.1, 0.5, 0.2, 0.4]);
+        let (tiny_log_sd, no_noise) = (-30.0, -40.0);
+
+        let dense_problem = PtrProblem::new(x.view(), &pairs).unwrap();
+        let dense = PtrElbo::new(&dense_problem, priors, 20);
+        let lay = MeanFieldLayout { n };
+        let mut p = vec![0.0; lay.len()];
+        p[MeanFieldLayout::M_L] = ul;
+        p[MeanFieldLayout::W_L] = tiny_log_sd;
+        for i in 0..n {
+            p[lay.m_s().start + i] = no_noise;
+            p[lay.w_s().start + i] = tiny_log_sd;
+            p[lay.mu().start + i] = mu[i];
+            p[lay.w_r().start + i] = 0.5 * f64::ln(s2[i]);
+        }
+        let mut rng = rng_from_seed(3);
+        let eps = dense.draw_eps(Family::MeanField, 1, 0, &mut rng);
+        let dense_value = dense.mean_field(&p, &eps).unwrap().0;
+
+        let problem = PtrProblem::without_distances(x.view(), &pairs).unwrap();
+        let elbo = InducingElbo::new(&problem, priors, x.clone(), 20, 1e-12);
+        let chol = kzz_cholesky(&x, elbo.kernel(ul), 1e-12).unwrap();
+        let m = chol.solve_lower(&Mat::from_fn(n, 1, |i, _| mu[i]));
+        let s = chol.solve_lower(&Mat::from_fn(n, n, |i, j| if i == j { s2[i].sqrt() } else { 0.0 }));
+        let lay = elbo.lay;
+        let mut q = vec![0.0; lay.len()];
+        q[Layout::M_L] = ul;
+        q[Layout::W_L] = tiny_log_sd;
+        for k in 0..n {
+            q[lay.mean().start + k] = m[(k, 0)];
+            for l in 0..k {
+                q[lay.s(k, l)] = s[(k, l)];
+            }
+            assert!(s[(k, k)] > 0.0);
+            q[lay.s(k, k)] = s[(k, k)].ln();
+            q[lay.m_s().start + k] = no_noise;
+            q[lay.w_s().start + k] = tiny_log_sd;
+        }
+        let inducing_value = elbo.eval(&q, &elbo.draw_full(&mut rng)).unwrap().0;
+        // The inducing objective leaves out the constant ½(1 + ln 2π) of each of the N + 1
+        // hyperparameter Gaussians' entropies (it does not move the optimum).
+        let constant = 0.5 * (n + 1) as f64 * (1.0 + (2.0 * std::f64::consts::PI).ln());
+        let gap = dense_value - (inducing_value + constant);
+        assert!(gap.abs() < 1e-6 * dense_value.abs(), "dense {dense_value} vs inducing {inducing_value} + {constant}");
+    }
+
+    #[test]
+    fn recovers_a_monotone_reward() {
+        let prob = problem(200, 2, 5);
+        let cfg = InducingConfig { points: 30, batch: 64, max_iterations: 3000, ..InducingConfig::default() };
+        let post = fit_inducing(&prob, &PtrPriors::default(), &cfg, &mut rng_from_seed(6), &mut Silent).unwrap();
+        let pred = InducingPredictor::new(post, cfg.jitter).unwrap();
+        let (mean, var) = pred.predict(prob.x.view()).unwrap();
+        assert!(var.iter().all(|v| *v >= 0.0 && v.is_finite()));
+        let truth: Vec<f64> = prob.x.column(0).to_vec();
+        let rho = spearman_rho(mean.as_slice().unwrap(), &truth).unwrap();
+        assert!(rho > 0.9, "Spearman {rho}");
+    }
+}
