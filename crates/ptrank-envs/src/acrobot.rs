@@ -295,6 +295,11 @@ impl Environment for Acrobot {
         (s.state, s.reward, s.terminated || s.truncated)
     }
 
+    /// The step limit without the tip above the bar.
+    fn time_limit_reached(&self, state: &AcrobotState) -> bool {
+        state.elapsed >= self.max_episode_steps && !Self::is_terminal(state)
+    }
+
     fn observe(&self, state: &AcrobotState) -> Vec<f32> {
         Self::observation(state).to_vec()
     }

@@ -27,6 +27,12 @@ pub trait Environment {
     fn observe(&self, state: &Self::State) -> Vec<f32>;
     /// Width of an observation.
     fn obs_dim(&self) -> usize;
+    /// Whether an episode that `step` ended at `state` ended by its time limit only — not at a
+    /// terminal state — so that a learner should bootstrap the state's value. Default: the
+    /// environment has no time limit.
+    fn time_limit_reached(&self, _state: &Self::State) -> bool {
+        false
+    }
 }
 
 /// Checks an environment; the error names the first property that fails.

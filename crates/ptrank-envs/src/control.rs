@@ -1,7 +1,7 @@
 //! The step interface of every environment: a gymnasium-like [`ControlEnv`] with an
 //! [`ActionSpace`] of discrete choices or a box, stepped in place. Reinforcement learning
 //! (`ptrank_rl::ppo`) and recorded episodes drive it. It is implemented by the classic-control
-//! tasks ([`pendulum`], [`acrobot`]), the MuJoCo tasks ([`mujoco`], `mujoco` feature), the
+//! tasks ([`pendulum`], [`acrobot`]), the MuJoCo tasks (`mujoco`, with the `mujoco` feature), the
 //! ultrasound phantom ([`ScanEpisode`]: the action is the pose the probe moves to), and, through
 //! [`Stepped`], by every explicit-state [`Environment`] (the grid world, and the pendulum and
 //! acrobot with discrete actions). [`check_control_env`] checks the contract.
@@ -218,10 +218,14 @@ pub struct Stepped<E: Environment> {
 }
 
 impl<E: Environment> Stepped<E> {
-    /// Wraps `env`; `start` is the state until the first [`ControlEnv::reset`].
-    pub fn new(env: E, start: E::State, max_steps: usize) -> Self {
+    /// Wraps `env` for episodes of at most `max_steps` steps (≥ 1; the env's own time limit, if
+    /// shorter, also truncates); `start` is the state until the first [`ControlEnv::reset`].
+    pub fn new(env: E, start: E::State, max_steps: usize) -> Result<Self> {
+        if max_steps == 0 {
+            return Err(Error::InvalidConfig("an episode needs max_steps ≥ 1".into()));
+        }
         let actions = env.actions();
-        Self { env, state: start, actions, max_steps, elapsed: 0 }
+        Ok(Self { env, state: start, actions, max_steps, elapsed: 0 })
     }
 
     /// The current state.
@@ -260,13 +264,14 @@ where
             }
         };
         let (next, reward, done) = self.env.step(&self.state, a);
+        let terminated = done && !self.env.time_limit_reached(&next);
         self.state = next;
         self.elapsed += 1;
         Ok(ControlStep {
             obs: self.env.observe(&self.state),
             reward,
-            terminated: done,
-            truncated: !done && self.elapsed >= self.max_steps,
+            terminated,
+            truncated: !terminated && (done || self.elapsed >= self.max_steps),
         })
     }
 }
@@ -286,12 +291,15 @@ pub struct ScanEpisode {
 }
 
 impl ScanEpisode {
-    /// Scans `phantom` for episodes of `max_steps` poses; the probe starts at the centre of the
-    /// search volume.
-    pub fn new(phantom: UltrasoundPhantom, max_steps: usize) -> Self {
+    /// Scans `phantom` for episodes of `max_steps` poses (≥ 1); the probe starts at the centre
+    /// of the search volume.
+    pub fn new(phantom: UltrasoundPhantom, max_steps: usize) -> Result<Self> {
+        if max_steps == 0 {
+            return Err(Error::InvalidConfig("a scan needs max_steps ≥ 1".into()));
+        }
         let (lo, hi) = phantom.search_volume();
         let pose = [0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1]), 0.5 * (lo[2] + hi[2])];
-        Self { phantom, max_steps, elapsed: 0, pose }
+        Ok(Self { phantom, max_steps, elapsed: 0, pose })
     }
 
     /// The probe's pose.
@@ -347,8 +355,8 @@ impl ControlEnv for ScanEpisode {
 /// Checks a [`ControlEnv`] against its contract (in the spirit of gymnasium's `check_env`); the
 /// error names the first property that fails: a valid action space; resets reproducible from
 /// one seed; observations of `obs_dim` finite values; finite rewards; actions drawn from the
-/// space accepted, an action of the other kind refused; every episode ends within `max_steps`
-/// steps (by termination or truncation) and a reset starts a new one.
+/// space accepted, an action of the other kind refused; every episode (two are run, each after
+/// a reset) ends within `max_steps` steps, by termination or truncation. Steps are numbered from 1.
 pub fn check_control_env(env: &mut dyn ControlEnv, seed: u64, max_steps: usize) -> std::result::Result<(), String> {
     use rand::RngExt;
     let space = env.action_space();
@@ -380,8 +388,8 @@ pub fn check_control_env(env: &mut dyn ControlEnv, seed: u64, max_steps: usize) 
                     Action::Continuous(low.iter().zip(high).map(|(l, h)| l + (h - l) * rng.random::<f64>()).collect())
                 }
             };
-            let step = env.step(&action, &mut rng).map_err(|e| format!("episode {episode} step {t}: {e}"))?;
             t += 1;
+            let step = env.step(&action, &mut rng).map_err(|e| format!("episode {episode} step {t}: {e}"))?;
             if step.obs.len() != dim || step.obs.iter().any(|v| !v.is_finite()) {
                 return Err(format!("episode {episode} step {t}: the observation is not {dim} finite values"));
             }

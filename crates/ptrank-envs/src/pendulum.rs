@@ -166,6 +166,11 @@ impl Environment for Pendulum {
     fn obs_dim(&self) -> usize {
         3
     }
+
+    /// Every end is a time limit: the pendulum never terminates.
+    fn time_limit_reached(&self, state: &PendulumState) -> bool {
+        state.elapsed >= self.max_episode_steps
+    }
 }
 
 /// A pendulum episode stepped in place, like a gymnasium env: [`PendulumEpisode::state`] and

@@ -294,24 +294,20 @@ fn every_environment_passes_the_control_checker() {
     check_control_env(control::pendulum().as_mut(), 1, 200).unwrap();
     check_control_env(control::acrobot().as_mut(), 2, 500).unwrap();
     let world = GridWorld::random(6, &mut rng_from_seed(3));
-    check_control_env(&mut Stepped::new(world.clone(), (0, 0), 30), 3, 30).unwrap();
-    check_control_env(
-        &mut Stepped::new(Pendulum::default(), Environment::reset(&Pendulum::default(), &mut rng_from_seed(4)), 50),
-        4,
-        50,
-    )
-    .unwrap();
+    check_control_env(&mut Stepped::new(world.clone(), (0, 0), 30).unwrap(), 3, 30).unwrap();
+    let start = Environment::reset(&Pendulum::default(), &mut rng_from_seed(4));
+    check_control_env(&mut Stepped::new(Pendulum::default(), start, 500).unwrap(), 4, 500).unwrap();
     let phantom = UltrasoundPhantom::new(&PhantomConfig { image_size: 24, ..PhantomConfig::default() }, 5).unwrap();
-    check_control_env(&mut ScanEpisode::new(phantom.clone(), 4), 5, 4).unwrap();
+    check_control_env(&mut ScanEpisode::new(phantom.clone(), 4).unwrap(), 5, 4).unwrap();
     // The checker fails: an episode longer than the bound it is given.
-    let err = check_control_env(&mut ScanEpisode::new(phantom, 6), 5, 4).unwrap_err();
+    let err = check_control_env(&mut ScanEpisode::new(phantom, 6).unwrap(), 5, 4).unwrap_err();
     assert!(err.contains("did not end within 4 steps"), "{err}");
 }
 
 #[test]
 fn the_scanner_moves_the_probe_to_the_pose_and_scores_the_frame() {
     let phantom = UltrasoundPhantom::new(&PhantomConfig { image_size: 24, ..PhantomConfig::default() }, 7).unwrap();
-    let mut env = ScanEpisode::new(phantom.clone(), 3);
+    let mut env = ScanEpisode::new(phantom.clone(), 3).unwrap();
     let mut rng = rng_from_seed(0);
     env.reset(&mut rng);
     let [x, y, _] = phantom.target_center();
@@ -330,7 +326,7 @@ fn the_scanner_moves_the_probe_to_the_pose_and_scores_the_frame() {
 #[test]
 fn a_stepped_grid_world_follows_its_pure_step() {
     let world = GridWorld::random(5, &mut rng_from_seed(8));
-    let mut env = Stepped::new(world.clone(), (2, 2), 10);
+    let mut env = Stepped::new(world.clone(), (2, 2), 10).unwrap();
     let actions = world.actions();
     let mut rng = rng_from_seed(1);
     let mut state = (2, 2);
@@ -342,4 +338,28 @@ fn a_stepped_grid_world_follows_its_pure_step() {
     }
     assert_eq!(*env.state(), state);
     assert!(env.step(&Action::Discrete(actions.len()), &mut rng).is_err());
+}
+
+#[test]
+fn a_stepped_time_limit_is_a_truncation_not_a_terminal_state() {
+    // Stepped over the explicit-state pendulum: its 200-step limit truncates (PPO bootstraps
+    // there), it never terminates; a shorter Stepped limit truncates first.
+    let pendulum = Pendulum { torque_levels: 3, ..Pendulum::default() };
+    let start = Environment::reset(&pendulum, &mut rng_from_seed(2));
+    for (limit, ends_at) in [(500, 200), (50, 50)] {
+        let mut env = Stepped::new(pendulum.clone(), start, limit).unwrap();
+        let mut rng = rng_from_seed(3);
+        env.reset(&mut rng);
+        let mut t = 0;
+        loop {
+            let s = env.step(&Action::Discrete(1), &mut rng).unwrap();
+            t += 1;
+            assert!(!s.terminated);
+            if s.truncated {
+                break;
+            }
+        }
+        assert_eq!(t, ends_at);
+    }
+    assert!(Stepped::new(pendulum, start, 0).is_err());
 }

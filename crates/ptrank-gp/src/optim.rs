@@ -17,14 +17,12 @@ pub enum OptimizerKind {
 pub enum Optimizer {
     /// Adam moments.
     Adam {
-        /// Learning rate.
-        lr: f64,
+        /// The update and its step count.
+        step: AdamStep,
         /// First moments.
         m: Vec<f64>,
         /// Second moments.
         v: Vec<f64>,
-        /// Steps taken.
-        t: i32,
     },
     /// Adagrad over a window of the last squared gradients.
     AdagradWindow {
@@ -37,6 +35,47 @@ pub enum Optimizer {
     },
 }
 
+/// Adam's bias-corrected update (Kingma & Ba 2015; β₁ = 0.9, β₂ = 0.999, ε = 1e-8, written as
+/// PyTorch writes it), one parameter at a time: the one Adam of the `f64` code — ADVI, the
+/// inducing-point fit ([`Optimizer::Adam`]) and the small nets of `ptrank-learn` (which descend
+/// by ascending along the negated gradient, exactly). The moments live with the caller.
+#[derive(Debug, Clone)]
+pub struct AdamStep {
+    lr: f64,
+    t: i32,
+    c1: f64,
+    c2: f64,
+}
+
+impl AdamStep {
+    /// Adam at learning rate `lr`, before its first step.
+    pub fn new(lr: f64) -> Self {
+        Self { lr, t: 0, c1: 1.0, c2: 1.0 }
+    }
+
+    /// The learning rate.
+    pub fn lr(&self) -> f64 {
+        self.lr
+    }
+
+    /// Starts a step: advances the bias corrections. Call once per step, before
+    /// [`AdamStep::ascend`].
+    pub fn begin(&mut self) {
+        self.t += 1;
+        self.c1 = 1.0 - f64::powi(0.9, self.t);
+        self.c2 = 1.0 - f64::powi(0.999, self.t);
+    }
+
+    /// Moves `p` up its gradient `g`, updating its moments `m` and `v`.
+    #[inline]
+    pub fn ascend(&self, p: &mut f64, m: &mut f64, v: &mut f64, g: f64) {
+        let (b1, b2, eps) = (0.9, 0.999, 1e-8);
+        *m = b1 * *m + (1.0 - b1) * g;
+        *v = b2 * *v + (1.0 - b2) * g * g;
+        *p += self.lr * (*m / self.c1) / ((*v / self.c2).sqrt() + eps);
+    }
+}
+
 const ADAGRAD_WINDOW: usize = 10;
 const ADAGRAD_EPS: f64 = 0.1;
 
@@ -44,7 +83,7 @@ impl Optimizer {
     /// Fresh state for `n` parameters.
     pub fn new(kind: OptimizerKind, lr: f64, n: usize) -> Self {
         match kind {
-            OptimizerKind::Adam => Optimizer::Adam { lr, m: vec![0.0; n], v: vec![0.0; n], t: 0 },
+            OptimizerKind::Adam => Optimizer::Adam { step: AdamStep::new(lr), m: vec![0.0; n], v: vec![0.0; n] },
             OptimizerKind::AdagradWindow => Optimizer::AdagradWindow { lr, history: Vec::new(), next: 0 },
         }
     }
@@ -52,15 +91,10 @@ impl Optimizer {
     /// One ascent step on `params` along `grad`.
     pub fn step(&mut self, params: &mut [f64], grad: &[f64]) {
         match self {
-            Optimizer::Adam { lr, m, v, t } => {
-                *t += 1;
-                let (b1, b2, eps) = (0.9, 0.999, 1e-8);
-                let c1 = 1.0 - f64::powi(b1, *t);
-                let c2 = 1.0 - f64::powi(b2, *t);
+            Optimizer::Adam { step, m, v } => {
+                step.begin();
                 for i in 0..params.len() {
-                    m[i] = b1 * m[i] + (1.0 - b1) * grad[i];
-                    v[i] = b2 * v[i] + (1.0 - b2) * grad[i] * grad[i];
-                    params[i] += *lr * (m[i] / c1) / ((v[i] / c2).sqrt() + eps);
+                    step.ascend(&mut params[i], &mut m[i], &mut v[i], grad[i]);
                 }
             }
             Optimizer::AdagradWindow { lr, history, next } => {

@@ -336,6 +336,8 @@ impl LatentConfig {
     }
 }
 
+// The inner reward's name inside gp-me-vae / deep-me-vae model folders: kept as written by
+// earlier versions so that their folders load.
 const GP_ME: &str = "gp-me-sampled";
 const DEEP_ME: &str = "deep-me-sampled";
 

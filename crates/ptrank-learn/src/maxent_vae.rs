@@ -21,11 +21,12 @@
 use ndarray::{Array1, Array2, ArrayView2, Axis};
 use ptrank_core::{Demonstrations, Error, Result, RewardLearner, RewardModel};
 use ptrank_gp::linalg::{Cholesky, distances, to_faer};
+use ptrank_gp::optim::{Optimizer, OptimizerKind};
 use ptrank_gp::ptr::kmeans_inducing;
 use rand::{Rng, RngExt};
 use serde::{Deserialize, Serialize};
 
-use crate::mlp::{Adam, Dense, Mlp, MlpAdam};
+use crate::mlp::{Dense, Mlp, MlpAdam};
 use crate::trex::Standardizer;
 
 /// Background trajectories and the demonstrations, by pool index.
@@ -76,17 +77,15 @@ impl SampledPartition {
     }
 }
 
-/// Maximises `f` (value and gradient) over `x` by [`Adam`] on the negated gradient; returns the
-/// last value.
+/// Maximises `f` (value and gradient) over `x` by Adam ([`Optimizer`], the one Adam of the f64
+/// code); returns the last value.
 fn adam_ascent(x: &mut [f64], lr: f64, iterations: usize, mut f: impl FnMut(&[f64]) -> (f64, Vec<f64>)) -> f64 {
-    let (mut m, mut v) = (vec![0.0; x.len()], vec![0.0; x.len()]);
-    let mut adam = Adam::new(lr, 0.0);
+    let mut adam = Optimizer::new(OptimizerKind::Adam, lr, x.len());
     let mut last = f64::NEG_INFINITY;
     for _ in 0..iterations {
         let (value, g) = f(x);
         last = value;
-        let descent: Vec<f64> = g.iter().map(|g| -g).collect();
-        adam.step_flat(x, &mut m, &mut v, &descent);
+        adam.step(x, &g);
     }
     last
 }

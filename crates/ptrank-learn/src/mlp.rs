@@ -3,6 +3,7 @@
 //! live in `ptrank-nn`.
 
 use ndarray::{Array1, Array2, ArrayView2, Axis};
+use ptrank_gp::optim::AdamStep;
 use rand::Rng;
 use rand_distr::{Distribution, Normal};
 
@@ -105,62 +106,14 @@ impl Mlp {
     }
 }
 
-/// Adam (Kingma & Ba 2015, β₁ = 0.9, β₂ = 0.999, ε = 1e-8) with decoupled weight decay (AdamW,
-/// Loshchilov & Hutter 2019; 0 for plain Adam): the one optimiser formula of the `f64` learners
-/// (T-REX, D-REX, GP-ME-VAE*, Deep-ME-VAE*), as PyTorch writes it. It holds the step count and
-/// the settings; the moments live beside the parameters ([`MlpAdam`], [`Adam::step_flat`]).
-#[derive(Debug, Clone)]
-pub struct Adam {
-    lr: f64,
-    weight_decay: f64,
-    t: i32,
-    c1: f64,
-    c2: f64,
-}
-
-const BETA1: f64 = 0.9;
-const BETA2: f64 = 0.999;
-const EPS: f64 = 1e-8;
-
-impl Adam {
-    /// An optimiser at learning rate `lr` with decoupled weight decay `weight_decay`.
-    pub fn new(lr: f64, weight_decay: f64) -> Self {
-        Self { lr, weight_decay, t: 0, c1: 1.0, c2: 1.0 }
-    }
-
-    /// Starts a step: advances the bias corrections. Call once per step, before [`Adam::update`].
-    pub fn begin_step(&mut self) {
-        self.t += 1;
-        self.c1 = 1.0 - BETA1.powi(self.t);
-        self.c2 = 1.0 - BETA2.powi(self.t);
-    }
-
-    /// Moves one parameter `p` against its gradient `g` (of a loss to minimise), updating its
-    /// moments `m` and `v`; `decay` applies the weight decay (weights, not biases).
-    #[inline]
-    pub fn update(&self, p: &mut f64, m: &mut f64, v: &mut f64, g: f64, decay: bool) {
-        *m = BETA1 * *m + (1.0 - BETA1) * g;
-        *v = BETA2 * *v + (1.0 - BETA2) * g * g;
-        if decay {
-            *p -= self.lr * self.weight_decay * *p;
-        }
-        *p -= self.lr * (*m / self.c1) / ((*v / self.c2).sqrt() + EPS);
-    }
-
-    /// One step on a flat parameter vector with its moments (all of one length), every
-    /// parameter decayed.
-    pub fn step_flat(&mut self, p: &mut [f64], m: &mut [f64], v: &mut [f64], g: &[f64]) {
-        self.begin_step();
-        for (((p, m), v), g) in p.iter_mut().zip(m.iter_mut()).zip(v.iter_mut()).zip(g) {
-            self.update(p, m, v, *g, true);
-        }
-    }
-}
-
-/// [`Adam`] with the moments of an [`Mlp`]'s layers; weight decay on the weights only.
+/// Adam ([`AdamStep`], the workspace's one Adam) with decoupled weight decay (AdamW,
+/// Loshchilov & Hutter 2019; 0 for plain Adam) for an [`Mlp`]: weight decay on the weights only.
+/// It descends by ascending along the negated gradient (its moments are stored negated), which
+/// is exact in floating point.
 #[derive(Debug, Clone)]
 pub struct MlpAdam {
-    adam: Adam,
+    adam: AdamStep,
+    weight_decay: f64,
     m: Vec<Dense>,
     v: Vec<Dense>,
 }
@@ -171,25 +124,31 @@ impl MlpAdam {
         let zeros = |net: &Mlp| {
             net.layers.iter().map(|l| Dense { w: Array2::zeros(l.w.raw_dim()), b: Array1::zeros(l.b.len()) }).collect()
         };
-        Self { adam: Adam::new(lr, weight_decay), m: zeros(net), v: zeros(net) }
+        Self { adam: AdamStep::new(lr), weight_decay, m: zeros(net), v: zeros(net) }
     }
 
     /// One descent step on `grads` (of a loss to minimise).
     pub fn step(&mut self, net: &mut Mlp, grads: &[Dense]) {
-        self.adam.begin_step();
-        let adam = &self.adam;
+        self.adam.begin();
+        let (adam, decay) = (&self.adam, self.adam.lr() * self.weight_decay);
+        let update = |p: &mut f64, m: &mut f64, v: &mut f64, g: f64, decayed: bool| {
+            if decayed {
+                *p -= decay * *p;
+            }
+            adam.ascend(p, m, v, -g);
+        };
         for (k, g) in grads.iter().enumerate() {
             let layer = &mut net.layers[k];
             ndarray::Zip::from(&mut layer.w)
                 .and(&mut self.m[k].w)
                 .and(&mut self.v[k].w)
                 .and(&g.w)
-                .for_each(|p, m, v, g| adam.update(p, m, v, *g, true));
+                .for_each(|p, m, v, g| update(p, m, v, *g, true));
             ndarray::Zip::from(&mut layer.b)
                 .and(&mut self.m[k].b)
                 .and(&mut self.v[k].b)
                 .and(&g.b)
-                .for_each(|p, m, v, g| adam.update(p, m, v, *g, false));
+                .for_each(|p, m, v, g| update(p, m, v, *g, false));
         }
     }
 }

@@ -157,14 +157,19 @@ pub struct Shards {
 pub fn read_shards(dirs: &[PathBuf]) -> Result<Shards> {
     let mut results: Vec<ResultRow> = Vec::new();
     let mut demos: Vec<DemoRow> = Vec::new();
-    let mut config: Option<(PathBuf, String)> = None;
+    // (path, first line, study): shards must agree on the study and the seed. They are compared
+    // parsed, so shards written by versions that spell a config key differently still merge.
+    let mut config: Option<(PathBuf, String, GridStudy)> = None;
     for d in dirs {
         let cfg_path = d.join("config.toml");
         let text =
             std::fs::read_to_string(&cfg_path).with_context(|| format!("{}: cannot read", cfg_path.display()))?;
+        let (seed_line, body) = text.split_once('\n').unwrap_or((text.as_str(), ""));
+        let study: GridStudy =
+            toml::from_str(body).with_context(|| format!("{}: invalid study config", cfg_path.display()))?;
         match &config {
-            None => config = Some((cfg_path.clone(), text)),
-            Some((first, t)) if *t != text => {
+            None => config = Some((cfg_path.clone(), seed_line.to_string(), study)),
+            Some((first, line, s)) if seed_of(line) != seed_of(seed_line) || *s != study => {
                 bail!("{}: a different study from {} (configs or seeds differ)", cfg_path.display(), first.display())
             }
             _ => {}
@@ -174,9 +179,8 @@ pub fn read_shards(dirs: &[PathBuf]) -> Result<Shards> {
             demos.extend(read_demo_rows(&d.join("demos.csv"))?);
         }
     }
-    let Some((cfg_path, config_text)) = config else { bail!("no folders to merge") };
-    let study: GridStudy = toml::from_str(config_text.lines().skip(1).collect::<Vec<_>>().join("\n").as_str())
-        .with_context(|| format!("{}: invalid study config", cfg_path.display()))?;
+    let Some((_, seed_line, study)) = config else { bail!("no folders to merge") };
+    let config_text = format!("{seed_line}\n{}", toml::to_string(&study)?);
     results.sort_by(|a, b| (a.env, &a.method, a.trial).cmp(&(b.env, &b.method, b.trial)));
     if let Some(w) =
         results.windows(2).find(|w| (w[0].env, &w[0].method, w[0].trial) == (w[1].env, &w[1].method, w[1].trial))
@@ -186,6 +190,11 @@ pub fn read_shards(dirs: &[PathBuf]) -> Result<Shards> {
     let envs = results.iter().map(|r| r.env).collect();
     demos.sort_by_key(|d| (d.env, d.demo));
     Ok(Shards { results, demos, config_text, study, envs, folders: dirs.len() })
+}
+
+/// The seed named on a `config.toml`'s first line (`# ptrank VERSION — seed N`).
+fn seed_of(line: &str) -> Option<&str> {
+    line.rsplit_once("seed ").map(|(_, s)| s.trim())
 }
 
 /// Writes merged shards as one study folder (`results.csv`, `demos.csv`, `config.toml`,

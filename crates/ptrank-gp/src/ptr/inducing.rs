@@ -29,6 +29,7 @@
 //! The value leaves out the constant `½(1 + ln 2π)` of each of the `N + 1` hyperparameter
 //! Gaussians' entropies (the dense ELBO includes it): add `(N + 1)·½(1 + ln 2π)` to compare the two
 //! (the test `at_m_equal_n_with_inducing_inputs_at_the_states_the_elbo_is_the_dense_one` does).
+//!
 //! Comparisons are drawn uniformly with replacement, `B` per step; the likelihood sum is scaled
 //! by `P / B`, which makes the ELBO estimate unbiased for any `B` (tested). One step costs one
 //! `M × M` Cholesky, one triangular solve with `B` right-hand sides and two `M × M × B`
@@ -96,7 +97,7 @@ impl InducingConfig {
     pub fn validate(&self) -> Result<()> {
         let bad = |m: &str| Err(Error::InvalidConfig(format!("inducing-point GP-PTR: {m}")));
         if self.points == 0 || self.batch == 0 || self.max_iterations == 0 || self.window == 0 {
-            return bad("inducing, batch, max_iterations and window must be at least 1");
+            return bad("points, batch, max_iterations and window must be at least 1");
         }
         if !(self.learning_rate > 0.0 && self.learning_rate.is_finite()) {
             return bad("learning_rate must be positive");
