@@ -89,5 +89,21 @@ pub fn run(args: &EvaluateArgs) -> Result<()> {
             println!("{:<8} {:>7} {:>10} {:>10}", r.scope, r.frames, f(r.kendall_tau_b), f(r.spearman_rho));
         }
     }
+    // A metric that could not be computed is a failure, not a number to read past.
+    let undefined: Vec<&str> = results
+        .iter()
+        .filter(|r| r.kendall_tau_b.is_none() || r.spearman_rho.is_none())
+        .map(|r| r.scope.as_str())
+        .collect();
+    if !undefined.is_empty() {
+        bail!(
+            "rank agreement is undefined for {} (fewer than 2 frames, or constant rewards or truth there)",
+            undefined
+                .iter()
+                .map(|s| if *s == "pooled" { "the pooled frames".to_string() } else { format!("demonstration {s}") })
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+    }
     Ok(())
 }

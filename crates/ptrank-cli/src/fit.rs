@@ -15,6 +15,7 @@ use ptrank_nn::Compute;
 use ptrank_nn::train::Checkpointing;
 
 use crate::config_file::read_text;
+use crate::output;
 use crate::progress::BarObserver;
 
 /// `--learner`'s values: every row of the catalogue, with its older names as aliases.
@@ -178,6 +179,12 @@ pub fn run(args: &FitArgs) -> Result<()> {
     entry.check(&args.given())?;
     if args.checkpoint_every.is_some() && args.checkpoint.is_none() {
         bail!("--checkpoint-every needs --checkpoint DIR");
+    }
+    let inputs =
+        [Some(args.demos.as_path()), args.config.as_deref(), args.comparisons.as_deref(), args.encoder.as_deref()];
+    output::folder(&args.out, &[&inputs[..], &[args.checkpoint.as_deref()]].concat())?;
+    if let Some(checkpoint) = &args.checkpoint {
+        output::folder(checkpoint, &[&inputs[..], &[Some(args.out.as_path())]].concat())?;
     }
     let config = args.config.as_deref().map(read_text).transpose()?;
     let device = args.device.as_deref().map(Compute::parse).transpose()?;

@@ -6,6 +6,7 @@ mod config_file;
 mod demo;
 mod evaluate;
 mod fit;
+mod output;
 mod predict;
 mod progress;
 mod rate;

@@ -54,6 +54,9 @@ pub fn predict_rows(model: &dyn UncertainReward, demos: &Demonstrations) -> Resu
 
 /// Runs `ptrank predict`.
 pub fn run(args: &PredictArgs) -> Result<()> {
+    if let Some(out) = &args.out {
+        crate::output::file(out, &[Some(&args.model), Some(&args.demos)])?;
+    }
     let (model, demos) = load(&args.model, &args.demos, args.color)?;
     let rows = predict_rows(&model, &demos)?;
     match &args.out {

@@ -29,6 +29,7 @@ pub struct RateArgs {
 
 /// Runs `ptrank rate`.
 pub fn run(args: &RateArgs) -> Result<()> {
+    crate::output::file(&args.out, &[Some(&args.comparisons)])?;
     let comparisons = read_preferences_csv(&args.comparisons)?;
     let config = RatingConfig { passes: args.passes, ..RatingConfig::default() };
     let model = config.fit(&comparisons, &mut rng_from_seed(args.seed)).context("rating the images")?;

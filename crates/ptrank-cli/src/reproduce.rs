@@ -71,6 +71,7 @@ impl QuickStudyArgs {
         quick: impl FnOnce() -> T,
         full: impl FnOnce() -> T,
     ) -> Result<T> {
+        crate::output::folder(&self.out, &[self.config.as_deref()])?;
         match (&self.config, self.quick) {
             (Some(_), true) => bail!(
                 "--quick and --config exclude each other (a config holds every setting; see `config.toml` of a --quick run)"
@@ -208,6 +209,7 @@ fn bar(label: &str, total: usize) -> ProgressBar {
 }
 
 fn run_gridworld(args: &GridworldArgs) -> Result<()> {
+    crate::output::folder(&args.study.out, &[args.study.config.as_deref()])?;
     let mut study = study_from(&args.study, Some(args.demonstrator.into()))?;
     if let Some(k) = args.demos_per_env {
         study.demos_per_env = k;
@@ -238,6 +240,7 @@ fn run_gridworld(args: &GridworldArgs) -> Result<()> {
 }
 
 fn run_sweep(args: &SweepArgs) -> Result<()> {
+    crate::output::folder(&args.study.out, &[args.study.config.as_deref()])?;
     let mut study = study_from(&args.study, None)?;
     if args.study.config.is_none() && args.study.envs.is_none() {
         study.envs = 10;
@@ -265,6 +268,8 @@ fn run_sweep(args: &SweepArgs) -> Result<()> {
 }
 
 fn run_merge(args: &MergeArgs) -> Result<()> {
+    let dirs: Vec<Option<&std::path::Path>> = args.dirs.iter().map(|d| Some(d.as_path())).collect();
+    crate::output::folder(&args.out, &dirs)?;
     let shards = read_shards(&args.dirs)?;
     if shards.envs.len() != shards.study.envs {
         eprintln!("note: {} of the study's {} environments are present", shards.envs.len(), shards.study.envs);

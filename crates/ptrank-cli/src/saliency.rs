@@ -49,6 +49,7 @@ fn overlay(frame: &[f32], map: &[f32], side: usize, scale: u32) -> RgbImage {
 
 /// Runs `ptrank saliency`.
 pub fn run(args: &SaliencyArgs) -> Result<()> {
+    crate::output::folder(&args.out, &[Some(&args.model), Some(&args.demos)])?;
     let model = SavedModel::load(&args.model)?;
     let Some(net) = model.downcast_ref::<ptrank_learn::NeuralModel>() else {
         bail!(

@@ -48,6 +48,7 @@ struct ScanFile {
 
 /// Runs `scan`.
 pub fn run(a: &ScanArgs) -> Result<()> {
+    crate::output::folder(&a.out, &[Some(&a.model), a.config.as_deref()])?;
     let file: ScanFile = match &a.config {
         Some(p) => read_toml(p)?,
         None => ScanFile::default(),

@@ -76,6 +76,10 @@ pub struct SimulateDemosArgs {
 pub fn run(cmd: &SimulateCommand) -> Result<()> {
     let SimulateCommand::Demos(a) = cmd;
     if let SimEnv::Control(task) = a.env {
+        crate::output::file(&a.out, &[a.expert.as_deref(), a.save_expert.as_deref()])?;
+        if let Some(dir) = &a.save_expert {
+            crate::output::folder(dir, &[a.expert.as_deref(), Some(&a.out)])?;
+        }
         if a.frames.is_some() || a.config.is_some() {
             bail!("--frames and --config are for --env ultrasound; a control task's episodes end with the task");
         }
@@ -101,6 +105,7 @@ pub fn run(cmd: &SimulateCommand) -> Result<()> {
             "--format is for control tasks; ultrasound demonstrations are written as frame folders and a ptrank .npz"
         );
     }
+    crate::output::folder(&a.out, &[a.config.as_deref()])?;
     let mut config: SimulateConfig = match &a.config {
         Some(p) => read_toml(p)?,
         None => SimulateConfig::default(),

@@ -406,3 +406,54 @@ fn study_settings_that_would_be_ignored_are_refused() {
         &out,
     );
 }
+
+#[test]
+fn outputs_never_replace_what_ptrank_did_not_write() {
+    let dir = tempfile::tempdir().unwrap();
+    let demos = csv_demos(dir.path(), 2, 8);
+    let fit = |out: &Path| ptrank(&["fit", "--demos", s(&demos), "--iterations", "50", "--out", s(out)]);
+    // A folder of the user's, the demonstrations' folder, and the folder above it are refused
+    // before any work, and keep every file.
+    let thesis = dir.path().join("thesis");
+    std::fs::create_dir(&thesis).unwrap();
+    std::fs::write(thesis.join("notes.txt"), "keep me").unwrap();
+    let out = fit(&thesis);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("did not write"), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(std::fs::read_to_string(thesis.join("notes.txt")).unwrap(), "keep me");
+    for (out, why) in [(demos.clone(), "is also an input"), (dir.path().to_path_buf(), "holds the input")] {
+        let o = fit(&out);
+        assert!(String::from_utf8_lossy(&o.stderr).contains(why), "{}", String::from_utf8_lossy(&o.stderr));
+    }
+    assert_eq!(std::fs::read_dir(&demos).unwrap().count(), 2);
+    // A model folder ptrank wrote is replaced by the next fit.
+    let model = dir.path().join("model");
+    assert!(fit(&model).status.success());
+    assert!(fit(&model).status.success());
+    // `--out -` is standard output.
+    let out = ptrank(&["predict", "--model", s(&model), "--demos", s(&demos), "--out", "-"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(String::from_utf8_lossy(&out.stdout).lines().count(), 1 + 16);
+    assert!(!Path::new("-").exists());
+}
+
+#[test]
+fn a_diverged_fit_saves_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let demos = csv_demos(dir.path(), 2, 12);
+    let model = dir.path().join("model");
+    let out = ptrank(&[
+        "fit",
+        "--demos",
+        s(&demos),
+        "--learner",
+        "ml-ptr",
+        "--learning-rate",
+        "1e30",
+        "--epochs",
+        "3",
+        "--out",
+        s(&model),
+    ]);
+    assert_refused(&out, "numerical failure", &model);
+}

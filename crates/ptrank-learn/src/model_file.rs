@@ -161,6 +161,9 @@ impl ArrayStore {
                 .chunks_exact(8)
                 .map(|c| f64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]]))
                 .collect();
+            if values.iter().any(|v| !v.is_finite()) {
+                return Err(Error::format(path, format!("array `{name}` holds a non-finite value")));
+            }
             let a = ArrayD::from_shape_vec(IxDyn(view.shape()), values)
                 .map_err(|e| Error::format(path, format!("array `{name}`: {e}")))?;
             arrays.insert(name, a);
@@ -182,6 +185,15 @@ fn fnv1a64(bytes: &[u8]) -> String {
 /// Writes a model folder atomically, with optional extra text files (e.g. the resolved
 /// `config.toml`).
 pub fn write_model(dir: &Path, mut manifest: Manifest, arrays: &ArrayStore, extras: &[(&str, String)]) -> Result<()> {
+    // A diverged fit is an error, not a model: nothing is written.
+    let bad = arrays.arrays.iter().find(|(_, a)| a.iter().any(|v| !v.is_finite())).map(|(k, _)| k);
+    let bad = bad.or_else(|| arrays.arrays32.iter().find(|(_, a)| a.iter().any(|v| !v.is_finite())).map(|(k, _)| k));
+    if let Some(name) = bad {
+        return Err(Error::Numerical(format!(
+            "the fitted {} model holds a non-finite value in `{name}`: the fit diverged (try a lower learning rate); nothing was saved",
+            manifest.learner
+        )));
+    }
     let bytes = arrays.to_bytes()?;
     manifest.weights_checksum = fnv1a64(&bytes);
     let json = serde_json::to_string_pretty(&manifest)
@@ -278,4 +290,28 @@ pub fn mat(a: ArrayD<f64>, path: &Path) -> Result<Array2<f64>> {
 /// A stored array as a vector.
 pub fn vec1(a: ArrayD<f64>, path: &Path) -> Result<Array1<f64>> {
     a.into_dimensionality::<Ix1>().map_err(|e| Error::format(path, e.to_string()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_model_holding_nan_or_infinity_is_not_written() {
+        let dir = tempfile::tempdir().unwrap();
+        for (bad, value) in [("f64", f64::NAN), ("f32", f64::INFINITY)] {
+            let mut store = ArrayStore::default();
+            store.insert("fine", ndarray::arr1(&[1.0, 2.0]).into_dyn());
+            if bad == "f64" {
+                store.insert("weights", ndarray::arr1(&[0.5, value]).into_dyn());
+            } else {
+                store.insert_f32("weights", ndarray::arr1(&[value as f32]).into_dyn());
+            }
+            let out = dir.path().join(bad);
+            let m = manifest("gp-ptr", Some(0), &[2], serde_json::Value::Null, serde_json::Value::Null);
+            let err = write_model(&out, m, &store, &[]).unwrap_err().to_string();
+            assert!(err.contains("non-finite value in `weights`") && err.contains("nothing was saved"), "{err}");
+            assert!(!out.exists());
+        }
+    }
 }

@@ -1,49 +1,274 @@
-//! Writes that either complete or leave nothing behind.
+//! Writes that either complete or leave nothing behind, and never replace what ptrank did not
+//! write.
+//!
+//! - **Folders** ([`write_dir_atomically`]) are built in a hidden temporary folder beside the
+//!   output and moved into place once complete. Every folder ptrank writes carries a marker file,
+//!   [`MARKER`]; an existing output is replaced only when it is empty or carries the marker, so a
+//!   thesis folder given as `--out` by mistake is refused, never deleted. The replacement is one
+//!   atomic exchange of the two folders on Linux (`renameat2(RENAME_EXCHANGE)`), so at every
+//!   instant the output path holds either the old folder or the new one; elsewhere (or on a file
+//!   system without exchange) two renames, with the old folder put back if the second fails.
+//! - **Files** ([`write_file_atomically`]) go to a temporary file renamed over the output; an
+//!   existing file keeps its permissions, a symbolic link is written through (the link stays), a
+//!   FIFO or device is written to in place, and `-` is standard output.
+//! - [`check_output_dir`], [`check_output_file`] and [`check_apart`] run the same checks before
+//!   long work starts, so a run is never thrown away at the end by a path it could not write.
 
 use std::io::Write;
-use std::path::Path;
+use std::path::{Component, Path, PathBuf};
 
 use crate::{Error, Result};
 
-/// Writes a file through `write` into a temporary file beside `path`, then renames it into
-/// place. On any error nothing is left at `path`.
+/// The marker file in every folder ptrank writes (models, checkpoints, study outputs,
+/// simulated demonstrations). Only folders holding it (or empty ones) are replaced.
+pub const MARKER: &str = ".ptrank";
+
+/// The output path that means standard output (file outputs only).
+pub const STDOUT: &str = "-";
+
+fn marker_text() -> String {
+    format!(
+        "This folder was written by ptrank {}; ptrank may replace it when it is given again as an output.\n",
+        env!("CARGO_PKG_VERSION")
+    )
+}
+
+/// Refuses a folder output at `path` unless nothing is there, an empty folder, or a folder
+/// ptrank wrote (it holds [`MARKER`]).
+fn folder_in_the_way(path: &Path) -> Result<()> {
+    let meta = match std::fs::symlink_metadata(path) {
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
+        Err(e) => return Err(Error::io(path, e)),
+        Ok(m) => m,
+    };
+    if meta.file_type().is_symlink() {
+        return Err(Error::format(path, "is a symbolic link; refusing to replace it (give a new folder)"));
+    }
+    if !meta.is_dir() {
+        return Err(Error::format(path, "exists and is not a folder; refusing to replace it"));
+    }
+    if path.join(MARKER).is_file() {
+        return Ok(());
+    }
+    let mut names: Vec<String> = Vec::new();
+    let mut count = 0usize;
+    for entry in std::fs::read_dir(path).map_err(|e| Error::io(path, e))? {
+        let entry = entry.map_err(|e| Error::io(path, e))?;
+        count += 1;
+        if names.len() < 3 {
+            names.push(printable(&entry.file_name().to_string_lossy()));
+        }
+    }
+    if count == 0 {
+        return Ok(());
+    }
+    let more = if count > names.len() { format!(" and {} more", count - names.len()) } else { String::new() };
+    Err(Error::format(
+        path,
+        format!(
+            "is a folder ptrank did not write (no {MARKER} marker) and is not empty (it holds {}{more}); refusing to replace it: give a new or empty folder",
+            names.join(", ")
+        ),
+    ))
+}
+
+/// A file name fit for a one-line message: control characters escaped, at most 60 characters.
+fn printable(name: &str) -> String {
+    let escaped: String = name.chars().flat_map(char::escape_debug).collect();
+    if escaped.chars().count() > 60 { format!("{}…", escaped.chars().take(60).collect::<String>()) } else { escaped }
+}
+
+/// The nearest ancestor of `path` that exists (`.` for a bare relative name).
+fn existing_ancestor(path: &Path) -> PathBuf {
+    let mut p = parent_dir(path).to_path_buf();
+    while !p.exists() {
+        match p.parent() {
+            Some(q) if !q.as_os_str().is_empty() => p = q.to_path_buf(),
+            _ => return PathBuf::from("."),
+        }
+    }
+    p
+}
+
+/// Whether a new entry can be made in the folder that will hold `path` (the nearest existing
+/// ancestor: missing folders are created at write time).
+fn check_writable_parent(path: &Path) -> Result<()> {
+    let dir = existing_ancestor(path);
+    if !dir.is_dir() {
+        return Err(Error::format(&dir, "is not a folder, so nothing can be written under it"));
+    }
+    tempfile::Builder::new().prefix(".ptrank-check-").tempdir_in(&dir).map_err(|e| Error::io(&dir, e))?;
+    Ok(())
+}
+
+/// Checks, before the work starts, that a folder output can be written at `path`: nothing is
+/// there, or an empty folder, or a folder ptrank wrote; and its parent is writable.
+pub fn check_output_dir(path: &Path) -> Result<()> {
+    folder_in_the_way(path)?;
+    check_writable_parent(path)
+}
+
+/// Checks, before the work starts, that a file output can be written at `path`: `-`
+/// (standard output), an existing FIFO or device, or a path whose folder is writable and which
+/// is not a folder.
+pub fn check_output_file(path: &Path) -> Result<()> {
+    if path.as_os_str() == STDOUT {
+        return Ok(());
+    }
+    match std::fs::metadata(path) {
+        Ok(m) if m.is_dir() => Err(Error::format(path, "is a folder; a file output needs a file path")),
+        Ok(m) if !m.is_file() => Ok(()),
+        _ => check_writable_parent(&resolve_link(path)?),
+    }
+}
+
+/// `path` made absolute with `.` and `..` resolved, following symbolic links of the part that
+/// exists.
+fn absolute(path: &Path) -> Result<PathBuf> {
+    let mut existing = path.to_path_buf();
+    let mut rest: Vec<std::ffi::OsString> = Vec::new();
+    while !existing.exists() {
+        match (existing.file_name(), existing.parent()) {
+            (Some(name), Some(parent)) => {
+                rest.push(name.to_os_string());
+                existing = if parent.as_os_str().is_empty() { PathBuf::from(".") } else { parent.to_path_buf() };
+            }
+            _ => break,
+        }
+    }
+    let mut out = std::fs::canonicalize(&existing).map_err(|e| Error::io(&existing, e))?;
+    for name in rest.iter().rev() {
+        match Path::new(name).components().next() {
+            Some(Component::ParentDir) => {
+                out.pop();
+            }
+            Some(Component::CurDir) | None => {}
+            _ => out.push(name),
+        }
+    }
+    Ok(out)
+}
+
+/// Refuses an output `out` that is, holds, or sits inside one of the `inputs` (paths that do
+/// not exist are skipped; the reader reports them).
+pub fn check_apart(out: &Path, inputs: &[&Path]) -> Result<()> {
+    if out.as_os_str() == STDOUT {
+        return Ok(());
+    }
+    let o = absolute(out)?;
+    for input in inputs.iter().filter(|p| p.exists()) {
+        let i = absolute(input)?;
+        let why = if o == i {
+            "is also an input"
+        } else if i.starts_with(&o) {
+            "holds the input"
+        } else if o.starts_with(&i) {
+            "is inside the input"
+        } else {
+            continue;
+        };
+        return Err(Error::format(out, format!("{why} {}; write the output somewhere else", input.display())));
+    }
+    Ok(())
+}
+
+/// Writes a file through `write`: into a temporary file beside `path`, then renamed into place,
+/// so on any error nothing is left at `path`. An existing file keeps its permissions; a
+/// symbolic link is written through (its target is replaced, the link stays); an existing FIFO
+/// or device is written to directly; `-` writes to standard output.
 pub fn write_file_atomically(path: &Path, write: impl FnOnce(&mut dyn Write) -> Result<()>) -> Result<()> {
-    let parent = parent_dir(path);
-    let mut tmp = tempfile::NamedTempFile::new_in(parent).map_err(|e| Error::io(parent, e))?;
+    if path.as_os_str() == STDOUT {
+        let stdout = std::io::stdout();
+        let mut lock = stdout.lock();
+        write(&mut lock)?;
+        return lock.flush().map_err(|e| Error::io(path, e));
+    }
+    let target = resolve_link(path)?;
+    let existing = std::fs::metadata(&target).ok();
+    if let Some(m) = &existing {
+        if m.is_dir() {
+            return Err(Error::format(path, "is a folder; a file output needs a file path"));
+        }
+        if !m.is_file() {
+            // A FIFO, socket or device: write to it in place; there is nothing to replace.
+            let mut f = std::fs::OpenOptions::new().write(true).open(&target).map_err(|e| Error::io(path, e))?;
+            write(&mut f)?;
+            return f.flush().map_err(|e| Error::io(path, e));
+        }
+    }
+    let parent = parent_dir(&target);
+    let mut tmp =
+        tempfile::Builder::new().prefix(".ptrank-tmp-").tempfile_in(parent).map_err(|e| Error::io(parent, e))?;
     {
         let mut buf = std::io::BufWriter::new(tmp.as_file_mut());
         write(&mut buf)?;
         buf.flush().map_err(|e| Error::io(path, e))?;
     }
-    tmp.persist(path).map_err(|e| Error::io(path, e.error))?;
+    if let Some(m) = existing {
+        tmp.as_file().set_permissions(m.permissions()).map_err(|e| Error::io(path, e))?;
+    }
+    tmp.persist(&target).map_err(|e| Error::io(path, e.error))?;
     Ok(())
 }
 
-/// Builds a folder through `fill` in a temporary folder beside `path`, then renames it into
-/// place (replacing an existing folder only once the new one is complete).
+/// `path` with a final symbolic link followed (to any depth), so writes replace the target.
+fn resolve_link(path: &Path) -> Result<PathBuf> {
+    let mut p = path.to_path_buf();
+    for _ in 0..40 {
+        match std::fs::symlink_metadata(&p) {
+            Ok(m) if m.file_type().is_symlink() => {
+                let link = std::fs::read_link(&p).map_err(|e| Error::io(&p, e))?;
+                p = if link.is_absolute() { link } else { parent_dir(&p).join(link) };
+            }
+            _ => return Ok(p),
+        }
+    }
+    Err(Error::format(path, "has too many levels of symbolic links"))
+}
+
+/// Builds a folder through `fill` in a temporary folder beside `path`, then moves it into
+/// place. An existing folder is replaced only when it is empty or ptrank wrote it ([`MARKER`]);
+/// the new folder gets the marker. On any error the output path is as it was and no temporary
+/// folder is left behind.
 pub fn write_dir_atomically(path: &Path, fill: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
+    folder_in_the_way(path)?;
     let parent = parent_dir(path);
     std::fs::create_dir_all(parent).map_err(|e| Error::io(parent, e))?;
     let tmp = tempfile::Builder::new().prefix(".ptrank-tmp-").tempdir_in(parent).map_err(|e| Error::io(parent, e))?;
     fill(tmp.path())?;
-    if path.exists() {
-        if !path.is_dir() {
-            return Err(Error::format(path, "exists and is not a folder; refusing to replace it"));
-        }
-        let old =
-            tempfile::Builder::new().prefix(".ptrank-old-").tempdir_in(parent).map_err(|e| Error::io(parent, e))?;
-        let backup = old.path().join("previous");
-        std::fs::rename(path, &backup).map_err(|e| Error::io(path, e))?;
-        let fresh = tmp.keep();
-        if let Err(e) = std::fs::rename(&fresh, path) {
-            // Put the previous folder back rather than lose it with the backup's TempDir.
-            let _ = std::fs::rename(&backup, path);
-            let _ = std::fs::remove_dir_all(&fresh);
-            return Err(Error::io(path, e));
-        }
-    } else {
-        std::fs::rename(tmp.keep(), path).map_err(|e| Error::io(path, e))?;
+    let marker = tmp.path().join(MARKER);
+    std::fs::write(&marker, marker_text()).map_err(|e| Error::io(&marker, e))?;
+    // Checked again: something may have appeared at `path` while `fill` ran.
+    folder_in_the_way(path)?;
+    if std::fs::symlink_metadata(path).is_err() {
+        std::fs::rename(tmp.path(), path).map_err(|e| Error::io(path, e))?;
+        // Moved: nothing left for the TempDir to delete.
+        let _ = tmp.keep();
+        return Ok(());
     }
+    replace_dir(tmp, path, parent)
+}
+
+/// Replaces the folder at `path` by `new` (which is deleted on failure); the previous folder is
+/// deleted once the new one is in place.
+fn replace_dir(new: tempfile::TempDir, path: &Path, parent: &Path) -> Result<()> {
+    #[cfg(target_os = "linux")]
+    {
+        use rustix::fs::{CWD, RenameFlags, renameat_with};
+        if renameat_with(CWD, new.path(), CWD, path, RenameFlags::EXCHANGE).is_ok() {
+            // `new` now names the previous folder: dropping it deletes that.
+            return Ok(());
+        }
+    }
+    let old = tempfile::Builder::new().prefix(".ptrank-old-").tempdir_in(parent).map_err(|e| Error::io(parent, e))?;
+    let backup = old.path().join("previous");
+    std::fs::rename(path, &backup).map_err(|e| Error::io(path, e))?;
+    if let Err(e) = std::fs::rename(new.path(), path) {
+        // Put the previous folder back rather than lose it with the backup's TempDir.
+        let _ = std::fs::rename(&backup, path);
+        return Err(Error::io(path, e));
+    }
+    let _ = new.keep();
     Ok(())
 }
 

@@ -7,9 +7,10 @@ use ndarray::Array2;
 use super::{ReadOptions, extension, natural_sort_paths, table};
 use crate::{Error, Result, Trajectory};
 
-/// True for `.png`, `.jpg` and `.jpeg` files.
+/// True for `.png`, `.jpg` and `.jpeg` files that are not hidden (a macOS `._frame.png` is not a
+/// frame).
 pub fn is_image(path: &Path) -> bool {
-    matches!(extension(path).as_deref(), Some("png" | "jpg" | "jpeg"))
+    !super::is_hidden(path) && matches!(extension(path).as_deref(), Some("png" | "jpg" | "jpeg"))
 }
 
 /// True when `dir` holds at least one image file.

@@ -19,7 +19,9 @@ use std::path::Path;
 
 use crate::{Demonstrations, Error, Result};
 
-pub use atomic::{write_dir_atomically, write_file_atomically};
+pub use atomic::{
+    MARKER, STDOUT, check_apart, check_output_dir, check_output_file, write_dir_atomically, write_file_atomically,
+};
 pub use rewards::{RewardRow, TruthRow, read_truth_csv, write_reward_csv};
 
 /// How to read demonstrations.
@@ -41,6 +43,13 @@ pub fn read_demonstrations(path: &Path, options: &ReadOptions) -> Result<Demonst
     if meta.is_dir() {
         return read_folder(path, options);
     }
+    if !meta.is_file() {
+        // A FIFO or device would block or never end.
+        return Err(Error::format(
+            path,
+            "is not a regular file (a FIFO or device?); expected a folder, a `.npz` or a `.csv`",
+        ));
+    }
     match extension(path).as_deref() {
         Some("npz") => npz::read_npz(path),
         Some("csv") => {
@@ -58,9 +67,12 @@ fn read_folder(dir: &Path, options: &ReadOptions) -> Result<Demonstrations> {
     for entry in std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))? {
         let entry = entry.map_err(|e| Error::io(dir, e))?;
         let p = entry.path();
+        if is_hidden(&p) {
+            continue;
+        }
         if p.is_dir() {
             subdirs.push(p);
-        } else if extension(&p).as_deref() == Some("csv") {
+        } else if extension(&p).as_deref() == Some("csv") && p.is_file() {
             csvs.push(p);
         } else if images::is_image(&p) {
             images_here += 1;
@@ -86,6 +98,12 @@ fn read_folder(dir: &Path, options: &ReadOptions) -> Result<Demonstrations> {
         }
     };
     Demonstrations::new(trajectories).map_err(|e| e.in_file(dir))
+}
+
+/// A hidden entry (`.ptrank`, macOS `._*` resource files, `.DS_Store`): never a demonstration or
+/// a frame.
+pub(crate) fn is_hidden(path: &Path) -> bool {
+    path.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.starts_with('.'))
 }
 
 /// Lower-case extension of `path`.

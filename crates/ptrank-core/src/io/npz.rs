@@ -24,8 +24,117 @@ use crate::{Demonstrations, Error, Result, Trajectory};
 type Npz = NpzReader<File>;
 
 fn open(path: &Path) -> Result<Npz> {
+    check_declared_sizes(path)?;
     let file = File::open(path).map_err(|e| Error::io(path, e))?;
     NpzReader::new(file).map_err(|e| Error::format(path, format!("not a readable .npz archive ({e})")))
+}
+
+/// The most bytes one array of an input `.npz` may declare: 32 GiB, or the value of the
+/// environment variable `PTRANK_MAX_ARRAY_BYTES`.
+pub fn max_array_bytes() -> u64 {
+    std::env::var("PTRANK_MAX_ARRAY_BYTES").ok().and_then(|v| v.trim().parse().ok()).unwrap_or(32 << 30)
+}
+
+/// deflate's largest compression ratio (a run of one byte): no entry decompresses to more than
+/// this many times its stored size.
+const DEFLATE_MAX_RATIO: u64 = 1032;
+
+/// Reads every `.npy` header of the archive before any array is allocated, and refuses an
+/// array whose declared shape needs more bytes than its entry can hold (its stored size, or
+/// [`DEFLATE_MAX_RATIO`] times that when compressed) or than [`max_array_bytes`]: a 546-byte
+/// file declaring 10¹² × 2 float64 is an error, not an 8 TB allocation.
+fn check_declared_sizes(path: &Path) -> Result<()> {
+    use std::io::Read;
+    let file = File::open(path).map_err(|e| Error::io(path, e))?;
+    let file_len = file.metadata().map_err(|e| Error::io(path, e))?.len();
+    let mut zip =
+        zip::ZipArchive::new(file).map_err(|e| Error::format(path, format!("not a readable .npz archive ({e})")))?;
+    let limit = max_array_bytes();
+    for i in 0..zip.len() {
+        let mut entry = zip.by_index(i).map_err(|e| Error::format(path, format!("corrupt .npz archive ({e})")))?;
+        let Some(key) = entry.name().strip_suffix(".npy").map(str::to_string) else { continue };
+        let stored = entry.compressed_size();
+        if stored > file_len {
+            return Err(Error::format(
+                path,
+                format!("array `{key}` claims {stored} stored bytes in a {file_len}-byte file"),
+            ));
+        }
+        let bound = match entry.compression() {
+            zip::CompressionMethod::Stored => stored,
+            _ => stored.saturating_mul(DEFLATE_MAX_RATIO),
+        };
+        let mut magic = [0u8; 8];
+        if entry.read_exact(&mut magic).is_err() || &magic[..6] != b"\x93NUMPY" {
+            continue; // not an npy entry: the reader reports it
+        }
+        let header_len = match magic[6] {
+            1 => {
+                let mut b = [0u8; 2];
+                entry.read_exact(&mut b).map_err(|e| Error::format(path, format!("array `{key}`: {e}")))?;
+                u64::from(u16::from_le_bytes(b))
+            }
+            _ => {
+                let mut b = [0u8; 4];
+                entry.read_exact(&mut b).map_err(|e| Error::format(path, format!("array `{key}`: {e}")))?;
+                u64::from(u32::from_le_bytes(b))
+            }
+        };
+        if header_len > 1 << 20 {
+            return Err(Error::format(path, format!("array `{key}` has a {header_len}-byte header")));
+        }
+        let mut header = Vec::new();
+        (&mut entry)
+            .take(header_len)
+            .read_to_end(&mut header)
+            .map_err(|e| Error::format(path, format!("array `{key}`: {e}")))?;
+        let header = String::from_utf8_lossy(&header);
+        let Some((shape, item)) = declared(&header) else { continue }; // the reader reports it
+        let need = shape.iter().try_fold(item, |acc, &d| acc.checked_mul(d));
+        match need {
+            Some(n) if n <= bound && n <= limit => {}
+            Some(n) if n > limit => {
+                return Err(Error::format(
+                    path,
+                    format!(
+                        "array `{key}` declares shape {shape:?}, {n} bytes, over the limit of {limit} (set PTRANK_MAX_ARRAY_BYTES to raise it)"
+                    ),
+                ));
+            }
+            _ => {
+                return Err(Error::format(
+                    path,
+                    format!(
+                        "array `{key}` declares shape {shape:?}, more bytes than its {stored}-byte entry can hold: the file is corrupt"
+                    ),
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// The shape and item size an npy header dict declares (`None` for an object array or a header
+/// it cannot read).
+fn declared(header: &str) -> Option<(Vec<u64>, u64)> {
+    let after = |key: &str| header.find(key).map(|i| &header[i + key.len()..]);
+    let descr = after("'descr':")?.trim_start();
+    let quote = descr.chars().next()?;
+    let descr = descr[1..].split(quote).next()?;
+    let digits: String = descr.chars().skip_while(|c| !c.is_ascii_digit()).collect();
+    if descr.contains('O') || digits.is_empty() {
+        return None;
+    }
+    let item: u64 = digits.parse().ok()?;
+    let shape = after("'shape':")?;
+    let inner = shape.split_once('(')?.1.split_once(')')?.0;
+    let dims = inner
+        .split(',')
+        .map(str::trim)
+        .filter(|d| !d.is_empty())
+        .map(|d| d.trim_end_matches('L').parse().ok())
+        .collect::<Option<Vec<u64>>>()?;
+    Some((dims, item))
 }
 
 fn names(npz: &mut Npz, path: &Path) -> Result<Vec<String>> {
@@ -141,12 +250,13 @@ fn split_lengths(lengths: &[i64], total: usize, path: &Path) -> Result<Vec<usize
         }
         out.push(l as usize);
     }
-    let sum: usize = out.iter().sum();
     if out.is_empty() {
         return Err(Error::format(path, "`lengths` is empty: no demonstrations"));
     }
-    if sum != total {
-        return Err(Error::format(path, format!("`lengths` sum to {sum} but `obs` has {total} rows")));
+    match out.iter().try_fold(0usize, |acc, &l| acc.checked_add(l)) {
+        Some(sum) if sum == total => {}
+        Some(sum) => return Err(Error::format(path, format!("`lengths` sum to {sum} but `obs` has {total} rows"))),
+        None => return Err(Error::format(path, format!("`lengths` sum to more than `obs`'s {total} rows"))),
     }
     Ok(out)
 }

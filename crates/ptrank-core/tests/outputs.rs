@@ -1,0 +1,144 @@
+//! Outputs never destroy what ptrank did not write, and behave like a Unix tool's.
+
+#![allow(clippy::unwrap_used)]
+
+use std::path::Path;
+
+use ptrank_core::io::{
+    MARKER, check_apart, check_output_dir, check_output_file, write_dir_atomically, write_file_atomically,
+};
+
+fn fill_with(name: &'static str) -> impl FnOnce(&Path) -> ptrank_core::Result<()> {
+    move |tmp| {
+        std::fs::write(tmp.join(name), "new").unwrap();
+        Ok(())
+    }
+}
+
+fn leftovers(dir: &Path) -> Vec<String> {
+    std::fs::read_dir(dir)
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with(".ptrank-"))
+        .collect()
+}
+
+#[test]
+fn a_folder_ptrank_did_not_write_is_refused_and_left_alone() {
+    let dir = tempfile::tempdir().unwrap();
+    let thesis = dir.path().join("thesis");
+    std::fs::create_dir(&thesis).unwrap();
+    std::fs::write(thesis.join("chapter1.tex"), "years of work").unwrap();
+    let err = check_output_dir(&thesis).unwrap_err().to_string();
+    assert!(err.contains("did not write") && err.contains("chapter1.tex"), "{err}");
+    let err = write_dir_atomically(&thesis, fill_with("model.json")).unwrap_err().to_string();
+    assert!(err.contains("refusing to replace"), "{err}");
+    assert_eq!(std::fs::read_to_string(thesis.join("chapter1.tex")).unwrap(), "years of work");
+    assert!(!thesis.join("model.json").exists());
+    assert!(leftovers(dir.path()).is_empty(), "{:?}", leftovers(dir.path()));
+}
+
+#[test]
+fn empty_and_own_folders_are_replaced_whole() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("model");
+    std::fs::create_dir(&out).unwrap();
+    write_dir_atomically(&out, fill_with("first")).unwrap();
+    assert!(out.join(MARKER).is_file() && out.join("first").is_file());
+    // Ours now: a second write replaces it entirely (nothing of the first one stays).
+    check_output_dir(&out).unwrap();
+    write_dir_atomically(&out, fill_with("second")).unwrap();
+    assert!(out.join("second").is_file() && !out.join("first").exists() && out.join(MARKER).is_file());
+    assert!(leftovers(dir.path()).is_empty(), "{:?}", leftovers(dir.path()));
+}
+
+#[test]
+fn a_failed_fill_leaves_the_old_output_and_no_temporary_folder() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("study");
+    write_dir_atomically(&out, fill_with("old")).unwrap();
+    let err = write_dir_atomically(&out, |_| Err(ptrank_core::Error::InvalidData("fit diverged".into()))).unwrap_err();
+    assert!(err.to_string().contains("fit diverged"));
+    assert!(out.join("old").is_file());
+    assert!(leftovers(dir.path()).is_empty(), "{:?}", leftovers(dir.path()));
+}
+
+#[cfg(unix)]
+#[test]
+fn links_and_files_in_the_way_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let real = dir.path().join("real");
+    std::fs::create_dir(&real).unwrap();
+    let link = dir.path().join("link");
+    std::os::unix::fs::symlink(&real, &link).unwrap();
+    assert!(check_output_dir(&link).unwrap_err().to_string().contains("symbolic link"));
+    let file = dir.path().join("file.txt");
+    std::fs::write(&file, "x").unwrap();
+    assert!(write_dir_atomically(&file, fill_with("a")).unwrap_err().to_string().contains("not a folder"));
+    assert_eq!(std::fs::read_to_string(&file).unwrap(), "x");
+}
+
+#[test]
+fn outputs_apart_from_inputs() {
+    let dir = tempfile::tempdir().unwrap();
+    let demos = dir.path().join("demos");
+    std::fs::create_dir(&demos).unwrap();
+    for (out, why) in [
+        (demos.clone(), "is also an input"),
+        (demos.join("model"), "is inside the input"),
+        (dir.path().to_path_buf(), "holds the input"),
+        (demos.join("..").join("demos"), "is also an input"),
+    ] {
+        let err = check_apart(&out, &[&demos]).unwrap_err().to_string();
+        assert!(err.contains(why), "{}: {err}", out.display());
+    }
+    check_apart(&dir.path().join("model"), &[&demos]).unwrap();
+    check_apart(&dir.path().join("demos-model"), &[&demos]).unwrap();
+}
+
+fn write_text(path: &Path, text: &str) -> ptrank_core::Result<()> {
+    write_file_atomically(path, |w| w.write_all(text.as_bytes()).map_err(|e| ptrank_core::Error::io(path, e)))
+}
+
+#[cfg(unix)]
+#[test]
+fn file_outputs_keep_modes_write_through_links_and_leave_devices_alone() {
+    use std::os::unix::fs::{FileTypeExt, PermissionsExt};
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("rewards.csv");
+    write_text(&file, "old").unwrap();
+    std::fs::set_permissions(&file, std::fs::Permissions::from_mode(0o640)).unwrap();
+    write_text(&file, "new").unwrap();
+    assert_eq!(std::fs::read_to_string(&file).unwrap(), "new");
+    assert_eq!(std::fs::metadata(&file).unwrap().permissions().mode() & 0o777, 0o640);
+    // Through a link: the target is replaced, the link stays a link.
+    let link = dir.path().join("latest.csv");
+    std::os::unix::fs::symlink(&file, &link).unwrap();
+    write_text(&link, "through").unwrap();
+    assert!(std::fs::symlink_metadata(&link).unwrap().file_type().is_symlink());
+    assert_eq!(std::fs::read_to_string(&file).unwrap(), "through");
+    // A device is written to, not replaced by a regular file.
+    let null = Path::new("/dev/null");
+    check_output_file(null).unwrap();
+    write_text(null, "discarded").unwrap();
+    assert!(std::fs::metadata(null).unwrap().file_type().is_char_device());
+    // A folder is not a file output; a path under a file cannot be written.
+    assert!(check_output_file(dir.path()).unwrap_err().to_string().contains("is a folder"));
+    assert!(check_output_file(&file.join("x.csv")).is_err());
+    assert!(leftovers(dir.path()).is_empty(), "{:?}", leftovers(dir.path()));
+}
+
+#[test]
+fn hidden_files_are_not_demonstrations_or_frames() {
+    use ptrank_core::io::{ReadOptions, read_demonstrations};
+    let dir = tempfile::tempdir().unwrap();
+    let csv = "x,y\n0,1\n1,2\n2,3\n";
+    std::fs::write(dir.path().join("a.csv"), csv).unwrap();
+    std::fs::write(dir.path().join("b.csv"), csv).unwrap();
+    // A macOS resource file and ptrank's own marker beside them.
+    std::fs::write(dir.path().join("._a.csv"), [0u8, 5, 22, 7]).unwrap();
+    std::fs::write(dir.path().join(MARKER), "marker").unwrap();
+    let demos = read_demonstrations(dir.path(), &ReadOptions::default()).unwrap();
+    assert_eq!(demos.len(), 2);
+}
