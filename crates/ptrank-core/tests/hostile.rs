@@ -71,3 +71,24 @@ fn a_fifo_named_like_a_csv_is_refused_not_read() {
     let demos = read_demonstrations(dir.path(), &ReadOptions::default()).unwrap();
     assert_eq!(demos.len(), 1);
 }
+
+#[test]
+fn messages_name_the_real_cause() {
+    let dir = tempfile::tempdir().unwrap();
+    let lengths: Vec<u8> = 2i64.to_le_bytes().to_vec();
+    // A float64 array with a short payload is truncated, not of the wrong dtype.
+    let short = dir.path().join("short.npz");
+    npz(&short, &[("obs", npy("<f8", "(2, 1)", &1.0f64.to_le_bytes())), ("lengths", npy("<i8", "(1,)", &lengths))]);
+    let e = err(&short);
+    assert!(e.contains("`obs` is truncated"), "{e}");
+    // A finite 1e300 is out of float32's range, not "not finite".
+    let big = dir.path().join("big.npz");
+    let obs: Vec<u8> = [1e300f64, 0.0].iter().flat_map(|v| v.to_le_bytes()).collect();
+    npz(&big, &[("obs", npy("<f8", "(2, 1)", &obs)), ("lengths", npy("<i8", "(1,)", &lengths))]);
+    let e = err(&big);
+    assert!(e.contains("outside float32's range"), "{e}");
+    let csv = dir.path().join("big.csv");
+    std::fs::write(&csv, "x\n1e300\n0\n").unwrap();
+    let e = err(&csv);
+    assert!(e.contains("line 2, column 1") && e.contains("outside float32's range"), "{e}");
+}

@@ -148,11 +148,26 @@ fn read_float_or_ints(npz: &mut Npz, path: &Path, key: &str, ints: bool) -> Resu
         Ok(a) => return Ok(a),
         Err(e) => e,
     };
-    if let Ok(a) = npz.by_name::<ndarray::OwnedRepr<f64>, IxDyn>(key) {
-        return Ok(a.mapv(|v| v as f32));
+    // An array of one of these dtypes that fails for another reason (truncated, misshapen) is
+    // reported as that, not as a dtype problem.
+    let other_dtype = |e: &ReadNpzError| matches!(e, ReadNpzError::Npy(ndarray_npy::ReadNpyError::WrongDescriptor(_)));
+    match npz.by_name::<ndarray::OwnedRepr<f64>, IxDyn>(key) {
+        Ok(a) => {
+            if let Some(v) = a.iter().find(|v| v.is_finite() && v.abs() > f64::from(f32::MAX)) {
+                return Err(Error::format(
+                    path,
+                    format!("array `{key}` holds {v:e}, outside float32's range (±3.4e38)"),
+                ));
+            }
+            return Ok(a.mapv(|v| v as f32));
+        }
+        Err(e) if !other_dtype(&e) => return Err(npy_error(path, key, e, "float32, float64 or uint8")),
+        Err(_) => {}
     }
-    if let Ok(a) = npz.by_name::<ndarray::OwnedRepr<u8>, IxDyn>(key) {
-        return Ok(a.mapv(|v| f32::from(v) / 255.0));
+    match npz.by_name::<ndarray::OwnedRepr<u8>, IxDyn>(key) {
+        Ok(a) => return Ok(a.mapv(|v| f32::from(v) / 255.0)),
+        Err(e) if !other_dtype(&e) => return Err(npy_error(path, key, e, "float32, float64 or uint8")),
+        Err(_) => {}
     }
     if ints {
         if let Ok(a) = npz.by_name::<ndarray::OwnedRepr<i64>, IxDyn>(key) {

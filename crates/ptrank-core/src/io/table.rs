@@ -21,10 +21,12 @@ pub fn read_numeric_csv(path: &Path) -> Result<Array2<f32>> {
                 Error::format(path, format!("line {}, column {}: `{field}` is not a number", r + 2, c + 1))
             })?;
             if !v.is_finite() {
-                return Err(Error::format(
-                    path,
-                    format!("line {}, column {}: value is not finite ({field})", r + 2, c + 1),
-                ));
+                // A finite number too large for float32 is a range problem, not NaN/inf.
+                let why = match field.parse::<f64>() {
+                    Ok(x) if x.is_finite() => format!("`{field}` is outside float32's range (±3.4e38)"),
+                    _ => format!("value is not finite ({field})"),
+                };
+                return Err(Error::format(path, format!("line {}, column {}: {why}", r + 2, c + 1)));
             }
             data.push(v);
         }
