@@ -145,19 +145,23 @@ impl Observer for Interruptible {
     }
 }
 
-/// Ctrl-C asks a training loop to stop after its current step, write a checkpoint and the model
-/// reached so far; a second one aborts.
+/// Ctrl-C, SIGTERM or SIGHUP asks a training loop to stop after its current step, write a
+/// checkpoint and the model reached so far; a second one aborts once any save in progress has
+/// completed (so no half-written or temporary folder is left).
 fn stop_on_ctrl_c() -> Arc<AtomicBool> {
     let stop = Arc::new(AtomicBool::new(false));
     let flag = stop.clone();
     // A second handler cannot be installed in one process; the first one stays in force.
     let _ = ctrlc::set_handler(move || {
         if flag.swap(true, Ordering::SeqCst) {
-            // A second Ctrl-C, or one outside a training loop that never looked: abort.
+            // A second signal, or one outside a training loop that never looked: abort.
+            if !ptrank_core::io::wait_for_writes(std::time::Duration::from_secs(60)) {
+                eprintln!("a save did not finish within 60 s");
+            }
             eprintln!("interrupted");
             std::process::exit(130);
         }
-        eprintln!("stopping after this step (Ctrl-C again to abort without writing)");
+        eprintln!("stopping after this step (a second signal aborts without writing)");
     });
     stop
 }

@@ -209,15 +209,22 @@ fn neural_bad_inputs_are_refused_in_one_line() {
 }
 
 #[test]
-fn ctrl_c_stops_cleanly_with_a_usable_checkpoint_and_model() {
+fn ctrl_c_sigterm_and_sighup_stop_cleanly_with_a_usable_checkpoint_and_model() {
     let dir = tempfile::tempdir().unwrap();
     let (demos, _) = blob_demos(dir.path());
-    let model = dir.path().join("model");
-    let ckpt = dir.path().join("ckpt");
+    for signal in ["-INT", "-TERM", "-HUP"] {
+        stop_by(signal, dir.path(), &demos);
+    }
+}
+
+/// A neural fit stopped by `signal` three seconds in.
+fn stop_by(signal: &str, dir: &Path, demos: &Path) {
+    let model = dir.join(format!("model{signal}"));
+    let ckpt = dir.join(format!("ckpt{signal}"));
     let mut args = vec![
         "fit",
         "--demos",
-        s(&demos),
+        s(demos),
         "--learner",
         "ml-ptr",
         "--epochs",
@@ -235,13 +242,13 @@ fn ctrl_c_stops_cleanly_with_a_usable_checkpoint_and_model() {
         .spawn()
         .unwrap();
     std::thread::sleep(std::time::Duration::from_secs(3));
-    let status = Command::new("kill").args(["-INT", &child.id().to_string()]).status().unwrap();
+    let status = Command::new("kill").args([signal, &child.id().to_string()]).status().unwrap();
     assert!(status.success());
     let out = child.wait_with_output().unwrap();
     let stdout = ok(&out);
-    assert!(stdout.contains("stopped early: continue with --resume"), "{stdout}");
+    assert!(stdout.contains("stopped early: continue with --resume"), "{signal}: {stdout}");
     assert!(ckpt.join("state.json").is_file() && ckpt.join("net.bpk").is_file());
     let json = std::fs::read_to_string(model.join("model.json")).unwrap();
     assert!(json.contains("\"stopped_early\": true"), "{json}");
-    ok(&ptrank(&["predict", "--model", s(&model), "--demos", s(&demos)]));
+    ok(&ptrank(&["predict", "--model", s(&model), "--demos", s(demos)]));
 }

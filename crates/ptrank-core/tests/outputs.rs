@@ -142,3 +142,29 @@ fn hidden_files_are_not_demonstrations_or_frames() {
     let demos = read_demonstrations(dir.path(), &ReadOptions::default()).unwrap();
     assert_eq!(demos.len(), 2);
 }
+
+#[test]
+fn a_handler_can_wait_for_a_save_in_flight_to_complete() {
+    use ptrank_core::io::wait_for_writes;
+    use std::time::Duration;
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("model");
+    let (started_tx, started_rx) = std::sync::mpsc::channel();
+    let writer = {
+        let out = out.clone();
+        std::thread::spawn(move || {
+            write_dir_atomically(&out, |tmp| {
+                started_tx.send(()).unwrap();
+                std::thread::sleep(Duration::from_millis(300));
+                std::fs::write(tmp.join("weights"), "w").unwrap();
+                Ok(())
+            })
+        })
+    };
+    started_rx.recv().unwrap();
+    // What a signal handler does before it exits: the save completes first.
+    assert!(!wait_for_writes(Duration::from_millis(10)));
+    assert!(wait_for_writes(Duration::from_secs(10)));
+    assert!(out.join("weights").is_file() && out.join(MARKER).is_file());
+    writer.join().unwrap().unwrap();
+}

@@ -16,6 +16,7 @@
 
 use std::io::Write;
 use std::path::{Component, Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
 
 use crate::{Error, Result};
 
@@ -25,6 +26,38 @@ pub const MARKER: &str = ".ptrank";
 
 /// The output path that means standard output (file outputs only).
 pub const STDOUT: &str = "-";
+
+static WRITES_IN_FLIGHT: AtomicUsize = AtomicUsize::new(0);
+
+/// Counts one write in flight while it lives.
+struct InFlight;
+
+impl InFlight {
+    fn start() -> Self {
+        WRITES_IN_FLIGHT.fetch_add(1, Ordering::SeqCst);
+        InFlight
+    }
+}
+
+impl Drop for InFlight {
+    fn drop(&mut self) {
+        WRITES_IN_FLIGHT.fetch_sub(1, Ordering::SeqCst);
+    }
+}
+
+/// Waits (up to `limit`) until no atomic write of this process is in flight; true when none is.
+/// A signal handler that must exit calls it first, so that a save in progress completes (or
+/// rolls back) instead of leaving its temporary folder behind.
+pub fn wait_for_writes(limit: std::time::Duration) -> bool {
+    let start = std::time::Instant::now();
+    while WRITES_IN_FLIGHT.load(Ordering::SeqCst) > 0 {
+        if start.elapsed() >= limit {
+            return false;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+    true
+}
 
 fn marker_text() -> String {
     format!(
@@ -177,6 +210,7 @@ pub fn check_apart(out: &Path, inputs: &[&Path]) -> Result<()> {
 /// symbolic link is written through (its target is replaced, the link stays); an existing FIFO
 /// or device is written to directly; `-` writes to standard output.
 pub fn write_file_atomically(path: &Path, write: impl FnOnce(&mut dyn Write) -> Result<()>) -> Result<()> {
+    let _in_flight = InFlight::start();
     if path.as_os_str() == STDOUT {
         let stdout = std::io::stdout();
         let mut lock = stdout.lock();
@@ -231,6 +265,7 @@ fn resolve_link(path: &Path) -> Result<PathBuf> {
 /// the new folder gets the marker. On any error the output path is as it was and no temporary
 /// folder is left behind.
 pub fn write_dir_atomically(path: &Path, fill: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
+    let _in_flight = InFlight::start();
     folder_in_the_way(path)?;
     let parent = parent_dir(path);
     std::fs::create_dir_all(parent).map_err(|e| Error::io(parent, e))?;
