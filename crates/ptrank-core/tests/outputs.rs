@@ -76,6 +76,8 @@ fn links_and_files_in_the_way_are_refused() {
     let file = dir.path().join("file.txt");
     std::fs::write(&file, "x").unwrap();
     assert!(write_dir_atomically(&file, fill_with("a")).unwrap_err().to_string().contains("not a folder"));
+    // `-` means standard output, which a folder output cannot be.
+    assert!(check_output_dir(Path::new("-")).unwrap_err().to_string().contains("standard output"));
     assert_eq!(std::fs::read_to_string(&file).unwrap(), "x");
 }
 

@@ -69,6 +69,9 @@ fn marker_text() -> String {
 /// Refuses a folder output at `path` unless nothing is there, an empty folder, or a folder
 /// ptrank wrote (it holds [`MARKER`]).
 fn folder_in_the_way(path: &Path) -> Result<()> {
+    if path.as_os_str() == STDOUT {
+        return Err(Error::format(path, "is standard output, which only a file output can be; give a folder"));
+    }
     let meta = match std::fs::symlink_metadata(path) {
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
         Err(e) => return Err(Error::io(path, e)),
