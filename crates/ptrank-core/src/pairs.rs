@@ -186,19 +186,39 @@ impl Default for PairSampler {
 impl PairSampler {
     /// Checks the settings against `demos`.
     pub fn validate(&self, demos: &Demonstrations) -> Result<()> {
+        self.validate_lengths(&lengths_of(demos))
+    }
+
+    /// Checks the settings against demonstrations of these lengths.
+    pub fn validate_lengths(&self, lengths: &[usize]) -> Result<()> {
         if self.count == Some(0) {
             return Err(Error::InvalidConfig("the number of pairs must be at least 1".into()));
         }
+        if lengths.is_empty() {
+            return Err(Error::InvalidData("no demonstrations to draw comparisons from".into()));
+        }
         let gap = self.effective_gap();
-        for (i, t) in demos.trajectories().iter().enumerate() {
-            if gap >= t.len() {
+        for (i, &t) in lengths.iter().enumerate() {
+            if gap >= t {
                 return Err(Error::InvalidConfig(format!(
-                    "minimum gap {gap} cannot be met in demonstration {i}, which has {} frames",
-                    t.len()
+                    "minimum gap {gap} cannot be met in demonstration {i}, which has {t} frames"
                 )));
             }
         }
-        Ok(())
+        let frames = lengths.iter().try_fold(0usize, |acc, &t| acc.checked_add(t));
+        let total = match (self.count, frames) {
+            (Some(c), _) => Some(c),
+            (None, Some(f)) => f.checked_mul(10),
+            (None, None) => None,
+        };
+        let limit = max_comparisons();
+        match total {
+            Some(total) if total.saturating_mul(1 + usize::from(self.swapped)) <= limit => Ok(()),
+            _ => Err(Error::InvalidConfig(format!(
+                "{} comparisons asked for; at most {limit} fit the memory bound (PTRANK_MAX_COMPARISONS overrides it)",
+                total.map_or_else(|| "more than usize::MAX".to_string(), |t| t.to_string())
+            ))),
+        }
     }
 
     fn effective_gap(&self) -> usize {
@@ -206,16 +226,15 @@ impl PairSampler {
     }
 
     /// Number of base comparisons per demonstration (before swapping).
-    fn counts(&self, demos: &Demonstrations) -> Vec<usize> {
-        let total = self.count.unwrap_or(10 * demos.total_frames());
-        let n = demos.len();
+    fn counts(&self, lengths: &[usize]) -> Vec<usize> {
+        let frames: usize = lengths.iter().sum();
+        let total = self.count.unwrap_or(10 * frames);
+        let n = lengths.len();
         if self.balanced {
             (0..n).map(|i| total / n + usize::from(i < total % n)).collect()
         } else {
             // Largest-remainder apportionment by number of frames.
-            let frames = demos.total_frames() as f64;
-            let quotas: Vec<f64> =
-                demos.trajectories().iter().map(|t| total as f64 * t.len() as f64 / frames).collect();
+            let quotas: Vec<f64> = lengths.iter().map(|&t| total as f64 * t as f64 / frames as f64).collect();
             let mut counts: Vec<usize> = quotas.iter().map(|q| q.floor() as usize).collect();
             let mut order: Vec<usize> = (0..n).collect();
             order.sort_by(|&a, &b| {
@@ -233,11 +252,17 @@ impl PairSampler {
 
     /// Samples comparisons from `demos`.
     pub fn sample(&self, demos: &Demonstrations, rng: &mut dyn Rng) -> Result<Comparisons> {
-        self.validate(demos)?;
+        let list = self.sample_lengths(&lengths_of(demos), rng)?;
+        Comparisons::new(list, demos)
+    }
+
+    /// Samples comparisons from demonstrations of these lengths (the draws [`PairSampler::sample`]
+    /// makes from demonstrations of the same lengths, without needing their frames).
+    pub fn sample_lengths(&self, lengths: &[usize], rng: &mut dyn Rng) -> Result<Vec<Comparison>> {
+        self.validate_lengths(lengths)?;
         let gap = self.effective_gap();
         let mut list = Vec::new();
-        for (demo, (traj, count)) in demos.trajectories().iter().zip(self.counts(demos)).enumerate() {
-            let t = traj.len();
+        for (demo, (&t, count)) in lengths.iter().zip(self.counts(lengths)).enumerate() {
             for _ in 0..count {
                 // Draw the gap's complement directly: t2 − t1 ≥ gap means t1 ∈ [0, t − gap) and
                 // t2 ∈ [t1 + gap, t). Sampling an unordered pair uniformly among admissible ones:
@@ -257,8 +282,18 @@ impl PairSampler {
                 }
             }
         }
-        Comparisons::new(list, demos)
+        Ok(list)
     }
+}
+
+fn lengths_of(demos: &Demonstrations) -> Vec<usize> {
+    demos.trajectories().iter().map(|t| t.len()).collect()
+}
+
+/// Most comparisons one sampler draws: `PTRANK_MAX_COMPARISONS`, or 10⁸ (3.2 GB of comparisons,
+/// ten per frame for ten million frames), so a typo cannot grow a list until the allocator aborts.
+pub fn max_comparisons() -> usize {
+    std::env::var("PTRANK_MAX_COMPARISONS").ok().and_then(|v| v.trim().parse().ok()).unwrap_or(100_000_000)
 }
 
 #[cfg(test)]
@@ -284,6 +319,20 @@ mod tests {
         assert!(c.iter().all(|c| c.g && c.t2 >= c.t1 + 3));
         // Balanced: 200 per demonstration even though lengths differ.
         assert_eq!(c.iter().filter(|c| c.demo == 1).count(), 200);
+    }
+
+    #[test]
+    fn absurd_pair_counts_are_refused_before_drawing() {
+        let d = demos(&[10]);
+        let s = PairSampler { count: Some(usize::MAX / 2), ..Default::default() };
+        let e = s.sample(&d, &mut rng_from_seed(1)).unwrap_err().to_string();
+        assert!(e.contains("comparisons asked for") && e.contains("PTRANK_MAX_COMPARISONS"), "{e}");
+        // Lengths alone give the same draws as the demonstrations.
+        let s = PairSampler { count: Some(30), swapped: true, ..Default::default() };
+        let a = s.sample(&demos(&[7, 12]), &mut rng_from_seed(4)).unwrap();
+        let b = s.sample_lengths(&[7, 12], &mut rng_from_seed(4)).unwrap();
+        assert_eq!(a.as_slice(), &b[..]);
+        assert!(s.sample_lengths(&[], &mut rng_from_seed(4)).is_err());
     }
 
     #[test]

@@ -463,6 +463,13 @@ impl SavedModel {
         write_model(dir, manifest, &store, extras)
     }
 
+    /// An error when a weight of the model is NaN or infinite (a diverged fit): what
+    /// [`SavedModel::save`] refuses, checked without writing.
+    pub fn check_finite(&self) -> Result<()> {
+        let (manifest, store) = self.0.to_files(None)?;
+        store.check_finite(&manifest.learner)
+    }
+
     /// Shape of one observation the model expects.
     pub fn obs_shape(&self) -> &[usize] {
         self.0.obs_shape()

@@ -172,6 +172,21 @@ impl ArrayStore {
     }
 }
 
+impl ArrayStore {
+    /// An error naming the first array that holds NaN or ±inf: the fitted `learner` model
+    /// diverged, and nothing may be saved or returned as a success.
+    pub fn check_finite(&self, learner: &str) -> Result<()> {
+        let bad = self.arrays.iter().find(|(_, a)| a.iter().any(|v| !v.is_finite())).map(|(k, _)| k);
+        let bad = bad.or_else(|| self.arrays32.iter().find(|(_, a)| a.iter().any(|v| !v.is_finite())).map(|(k, _)| k));
+        match bad {
+            None => Ok(()),
+            Some(name) => Err(Error::Numerical(format!(
+                "the fitted {learner} model holds a non-finite value in `{name}`: the fit diverged (try a lower learning rate); nothing was saved"
+            ))),
+        }
+    }
+}
+
 /// FNV-1a, 64 bit: detects edited or truncated weights (not a cryptographic hash).
 fn fnv1a64(bytes: &[u8]) -> String {
     let mut h: u64 = 0xcbf2_9ce4_8422_2325;
@@ -186,14 +201,7 @@ fn fnv1a64(bytes: &[u8]) -> String {
 /// `config.toml`).
 pub fn write_model(dir: &Path, mut manifest: Manifest, arrays: &ArrayStore, extras: &[(&str, String)]) -> Result<()> {
     // A diverged fit is an error, not a model: nothing is written.
-    let bad = arrays.arrays.iter().find(|(_, a)| a.iter().any(|v| !v.is_finite())).map(|(k, _)| k);
-    let bad = bad.or_else(|| arrays.arrays32.iter().find(|(_, a)| a.iter().any(|v| !v.is_finite())).map(|(k, _)| k));
-    if let Some(name) = bad {
-        return Err(Error::Numerical(format!(
-            "the fitted {} model holds a non-finite value in `{name}`: the fit diverged (try a lower learning rate); nothing was saved",
-            manifest.learner
-        )));
-    }
+    arrays.check_finite(&manifest.learner)?;
     let bytes = arrays.to_bytes()?;
     manifest.weights_checksum = fnv1a64(&bytes);
     let json = serde_json::to_string_pretty(&manifest)

@@ -311,6 +311,25 @@ pub fn image_train_default() -> TrainConfig {
     }
 }
 
+/// A `[states]`/`[images]`/`[train]` section whose missing keys take the defaults of that
+/// section (they differ between state and image training, so `TrainConfig` has no serde default
+/// of its own). Unknown keys are still refused.
+fn section_over<'de, D: serde::Deserializer<'de>>(d: D, default: TrainConfig) -> Result<TrainConfig, D::Error> {
+    use serde::de::Error as _;
+    let given = toml::Table::deserialize(d)?;
+    let mut merged = toml::Table::try_from(&default).map_err(D::Error::custom)?;
+    merged.extend(given);
+    toml::Value::Table(merged).try_into().map_err(|e: toml::de::Error| D::Error::custom(e.message()))
+}
+
+fn states_section<'de, D: serde::Deserializer<'de>>(d: D) -> Result<TrainConfig, D::Error> {
+    section_over(d, state_train_default())
+}
+
+fn images_section<'de, D: serde::Deserializer<'de>>(d: D) -> Result<TrainConfig, D::Error> {
+    section_over(d, image_train_default())
+}
+
 /// ML-PTR: ranking BCE through a reward net, on states or images (chosen by the observation
 /// shape: `[H, W]` or `[H, W, 3]` frames are images, anything else a state vector).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -318,9 +337,11 @@ pub fn image_train_default() -> TrainConfig {
 pub struct MlPtrConfig {
     /// How comparisons are drawn.
     pub pairs: PairSampler,
-    /// Training on state vectors.
+    /// Training on state vectors (keys left out take these defaults).
+    #[serde(deserialize_with = "states_section")]
     pub states: TrainConfig,
-    /// Training on images.
+    /// Training on images (keys left out take these defaults).
+    #[serde(deserialize_with = "images_section")]
     pub images: TrainConfig,
     /// The state reward net.
     pub mlp: RewardMlpConfig,
@@ -346,7 +367,8 @@ impl Default for MlPtrConfig {
 pub struct MlPtrVaeConfig {
     /// How comparisons are drawn.
     pub pairs: PairSampler,
-    /// Training.
+    /// Training (keys left out take the image defaults).
+    #[serde(deserialize_with = "images_section")]
     pub train: TrainConfig,
     /// The VAE and reward head.
     pub vae: ConvVaeConfig,
@@ -376,7 +398,8 @@ impl Default for MlPtrVaeConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct VaeConfig {
-    /// Training (items are frames).
+    /// Training (items are frames; keys left out take the image defaults).
+    #[serde(deserialize_with = "images_section")]
     pub train: TrainConfig,
     /// The VAE.
     pub vae: ConvVaeConfig,
@@ -778,5 +801,25 @@ impl RewardModel for NeuralModel {
             }
         };
         Ok(r.into_iter().map(f64::from).collect())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn partial_training_sections_keep_their_own_defaults() {
+        let c: MlPtrConfig = toml::from_str("[states]\nepochs = 3\n[images]\nbatch = 8\n").expect("partial sections");
+        assert_eq!(c.states, TrainConfig { epochs: 3, ..state_train_default() });
+        assert_eq!(c.images, TrainConfig { batch: 8, ..image_train_default() });
+        let v: MlPtrVaeConfig = toml::from_str("[train]\nlearning_rate = 0.5\n").expect("partial train");
+        assert_eq!(v.train, TrainConfig { learning_rate: 0.5, ..image_train_default() });
+        let e = toml::from_str::<VaeConfig>("[train]\nepoch = 3\n").expect_err("typo refused").to_string();
+        assert!(e.contains("epoch"), "{e}");
+        // The JSON of a model manifest reads back the same.
+        let json = serde_json::to_value(&c).expect("json");
+        let back: MlPtrConfig = serde_json::from_value(json).expect("from json");
+        assert_eq!(back, c);
     }
 }

@@ -1,0 +1,74 @@
+"""A gymnasium wrapper that replaces an environment's reward with a learned one.
+
+``LearnedReward(env, model)`` returns ``model(next_obs)`` from ``step``: the reward of the
+observation the step leads to (the convention of ptrank's control study); ``timing="current"``
+scores the observation before the step instead, ``r_t = R(s_t)``. The environment's own reward
+is kept in ``info["true_reward"]``. Needs gymnasium (``pip install gymnasium``); ``import ptrank``
+does not.
+"""
+
+from __future__ import annotations
+
+from typing import Any, SupportsFloat
+
+import gymnasium
+import numpy as np
+
+from ._errors import InvalidInputError
+from ._ptrank import RewardModel
+
+__all__ = ["LearnedReward"]
+
+_TIMINGS = ("next", "current")
+
+
+def _check_space(space: Any, model: RewardModel) -> None:
+    shape = getattr(space, "shape", None)
+    if shape is not None and tuple(shape) != tuple(model.obs_shape):
+        raise InvalidInputError(
+            f"the environment's observations have shape {tuple(shape)} but the {model.learner} model "
+            f"expects {tuple(model.obs_shape)}"
+        )
+
+
+class LearnedReward(gymnasium.Wrapper):
+    """Replaces the reward of ``step`` with the learned reward (``info["true_reward"]`` keeps the
+    environment's own).
+
+    Parameters
+    ----------
+    env:
+        Any gymnasium environment whose observations have the model's ``obs_shape``.
+    model:
+        A :class:`ptrank.RewardModel` (``ptrank.fit`` or ``ptrank.load_model``).
+    timing:
+        ``"next"`` (default): the reward of the observation after the step; ``"current"``: of the
+        observation before it.
+    """
+
+    def __init__(self, env: gymnasium.Env, model: RewardModel, *, timing: str = "next") -> None:
+        super().__init__(env)
+        if not isinstance(model, RewardModel):
+            raise InvalidInputError(f"model must be a ptrank.RewardModel, not {type(model).__name__}")
+        if timing not in _TIMINGS:
+            raise InvalidInputError(f"timing must be one of {_TIMINGS}, not {timing!r}")
+        _check_space(env.observation_space, model)
+        self.model = model
+        self.timing = timing
+        self._last_obs: Any = None
+
+    def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
+        obs, info = self.env.reset(**kwargs)
+        self._last_obs = obs
+        return obs, info
+
+    def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        scored = obs if self.timing == "next" else self._last_obs
+        if scored is None:
+            raise InvalidInputError("step() before reset(): call reset() first")
+        self._last_obs = obs
+        info = dict(info)
+        info["true_reward"] = float(reward)
+        learned = float(self.model(np.asarray(scored)))
+        return obs, learned, terminated, truncated, info

@@ -1,0 +1,255 @@
+"""The Python API: demonstrations, fit, predict, save/load, pairs, metrics, errors."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+import ptrank
+from conftest import ramp_demos
+
+FAST_GP = {"advi": {"max_iterations": 400}}
+
+
+def test_demonstrations_keep_shapes_and_scale_uint8(tmp_path: Path) -> None:
+    frames = np.arange(3 * 4 * 5, dtype=np.uint8).reshape(3, 4, 5)
+    d = ptrank.Demonstrations([frames, frames[::-1].astype(np.float64) / 255.0, np.linspace(0, 1, 4)[:, None, None].repeat(4, 1).repeat(5, 2)])
+    assert len(d) == 3
+    assert d.lengths == [3, 3, 4]
+    assert d.obs_shape == (4, 5)
+    assert d.total_frames == 10
+    assert d[0].dtype == np.float32 and d[0].shape == (3, 4, 5)
+    np.testing.assert_allclose(d[0], frames / 255.0, rtol=1e-6)
+    np.testing.assert_array_equal(d[-2], d[1])
+    assert d.stacked().shape == (10, 4, 5)
+    with pytest.raises(IndexError):
+        d[3]
+    # 1-D arrays are sequences of scalar states.
+    assert ptrank.Demonstrations([np.arange(5.0)]).obs_shape == (1,)
+    # .npz round trip through the CLI's reader.
+    d.save(tmp_path / "d.npz")
+    back = ptrank.load_demos(tmp_path / "d.npz")
+    assert back.lengths == d.lengths
+    for i in range(len(d)):
+        np.testing.assert_array_equal(back[i], d[i])
+
+
+@pytest.mark.parametrize(
+    "arrays, message",
+    [
+        ([np.zeros((1, 2))], "at least 2"),
+        ([np.array([[0.0], [np.nan]])], "not finite"),
+        ([np.zeros((3, 2)), np.zeros((3, 3))], "shape"),
+        ([np.zeros((3, 2), dtype=np.int64)], "dtype"),
+        ([np.array([[1e39], [0.0]])], "float32"),
+        ([], "no demonstrations"),
+    ],
+)
+def test_bad_demonstrations_raise_value_error(arrays: list, message: str) -> None:
+    with pytest.raises(ptrank.InvalidInputError, match=message) as e:
+        ptrank.Demonstrations(arrays)
+    assert isinstance(e.value, ValueError) and isinstance(e.value, ptrank.PtrankError)
+
+
+def test_bad_inputs_raise_with_the_clis_message(tmp_path: Path, demos_list: list) -> None:
+    d = ptrank.Demonstrations(demos_list)
+    with pytest.raises(ValueError, match="unknown learner `nope`"):
+        ptrank.fit(d, "nope")
+    with pytest.raises(ValueError, match="unknown field `nope`"):
+        ptrank.fit(d, config={"advi": {"nope": 1}})
+    with pytest.raises(ValueError, match="encoder= does not apply to gp-ptr"):
+        vae_like = ptrank.fit(d, config=FAST_GP)
+        ptrank.fit(d, encoder=vae_like)
+    with pytest.raises(ValueError, match=r"comparisons: expected shape \[P, 4\]"):
+        ptrank.fit(d, comparisons=np.zeros((3, 3), dtype=np.int64))
+    with pytest.raises(ValueError, match="not an integer type"):
+        ptrank.fit(d, comparisons=np.zeros((3, 4)))
+    with pytest.raises(ValueError, match="names demonstration 7"):
+        ptrank.fit(d, comparisons=np.array([[7, 0, 1, 1]]))
+    with pytest.raises(FileNotFoundError, match="missing.npz"):
+        ptrank.load_demos(tmp_path / "missing.npz")
+    (tmp_path / "bad.npz").write_bytes(b"not a zip")
+    with pytest.raises(ValueError, match="bad.npz"):
+        ptrank.load_demos(tmp_path / "bad.npz")
+    with pytest.raises(ValueError, match="not a ptrank model folder"):
+        ptrank.load_model(tmp_path)
+    model = ptrank.fit(d, config=FAST_GP)
+    with pytest.raises(ValueError, match=r"do not match the model's observation shape \[2\]"):
+        model.predict(np.zeros((4, 3)))
+    with pytest.raises(ValueError, match="not finite"):
+        model.predict(np.array([[0.0, np.inf]]))
+    config = tmp_path / "c.toml"
+    config.write_text("[advi]\nmax_iterations = 'many'\n")
+    with pytest.raises(ValueError, match="c.toml"):
+        ptrank.fit(d, config=config)
+
+
+def test_fit_recovers_time_order_and_reruns_bit_for_bit(demos_list: list) -> None:
+    d = ptrank.Demonstrations(demos_list)
+    a = ptrank.fit(d, "gp-ptr", seed=3, config=FAST_GP)
+    b = ptrank.fit(d, "gp-ptr", seed=3, config=FAST_GP)
+    c = ptrank.fit(d, "gp-ptr", seed=4, config=FAST_GP)
+    frames = d.stacked()
+    mean_a, std_a = a.predict(frames)
+    mean_b, std_b = b.predict(frames)
+    np.testing.assert_array_equal(mean_a, mean_b)
+    np.testing.assert_array_equal(std_a, std_b)
+    assert not np.array_equal(mean_a, c.predict(frames)[0])
+    assert mean_a.dtype == np.float64 and (std_a > 0).all()
+    # Later frames are better inside each demonstration.
+    start = 0
+    for t in d.lengths:
+        assert ptrank.spearman(mean_a[start : start + t], np.arange(t)) > 0.8
+        start += t
+    np.testing.assert_array_equal(a(frames), mean_a)
+    one_mean, one_std = a.predict(frames[0])
+    # One observation is a batch of one (the variance's sums may differ in the last bit).
+    assert one_mean == pytest.approx(mean_a[0], rel=1e-12) and one_std == pytest.approx(std_a[0], rel=1e-12)
+    assert a.learner == "gp-ptr" and a.obs_shape == (2,) and a.seed == 3
+    assert a.config["advi"]["max_iterations"] == 400
+    assert a.summary and a.summary[0].startswith("fitted gp-ptr")
+
+
+def test_arrays_npz_and_imitation_give_the_same_model(tmp_path: Path, demos_list: list) -> None:
+    from_arrays = ptrank.Demonstrations(demos_list)
+    from_arrays.save(tmp_path / "demos.npz")
+    from_npz = ptrank.load_demos(tmp_path / "demos.npz")
+    from_imitation = ptrank.from_imitation([SimpleNamespace(obs=a, acts=np.zeros(len(a) - 1)) for a in demos_list])
+    frames = from_arrays.stacked()
+    preds = [ptrank.fit(d, seed=1, config=FAST_GP).predict(frames)[0] for d in (from_arrays, from_npz, from_imitation)]
+    np.testing.assert_array_equal(preds[0], preds[1])
+    np.testing.assert_array_equal(preds[0], preds[2])
+    with pytest.raises(ValueError, match="no .obs"):
+        ptrank.from_imitation([object()])
+
+
+def test_save_then_load_predicts_the_same(tmp_path: Path, demos_list: list) -> None:
+    d = ptrank.Demonstrations(demos_list)
+    for learner, config in [("gp-ptr", FAST_GP), ("ml-ptr", {"states": {"epochs": 3}}), ("t-rex", None)]:
+        model = ptrank.fit(d, learner, seed=0, config=config)
+        out = tmp_path / learner
+        model.save(out)
+        back = ptrank.load_model(out)
+        assert back.learner == learner and back.seed == 0
+        assert back.config == model.config
+        frames = d.stacked()
+        for x, y in zip(model.predict(frames), back.predict(frames)):
+            np.testing.assert_array_equal(x, y)
+        model.save(out)  # a folder ptrank wrote is replaced
+    # A folder ptrank did not write is never replaced.
+    theirs = tmp_path / "theirs"
+    theirs.mkdir()
+    (theirs / "thesis.tex").write_text("keep me")
+    with pytest.raises(ValueError, match="thesis.tex|not ptrank's|not empty"):
+        model.save(theirs)
+    assert (theirs / "thesis.tex").read_text() == "keep me"
+
+
+def test_given_comparisons_are_the_supervision(demos_list: list) -> None:
+    d = ptrank.Demonstrations(demos_list)
+    pairs = ptrank.sample_pairs(d.lengths, pairs=300, seed=0)
+    forward = ptrank.fit(d, comparisons=pairs, config=FAST_GP)
+    backward = pairs.copy()
+    backward[:, 3] = 0  # "earlier is better"
+    reverse = ptrank.fit(d, comparisons=backward, config=FAST_GP)
+    frames = d[0]
+    assert ptrank.spearman(forward(frames), np.arange(len(frames))) > 0.8
+    assert ptrank.spearman(reverse(frames), np.arange(len(frames))) < -0.8
+
+
+def test_sample_pairs() -> None:
+    p = ptrank.sample_pairs([5, 9], pairs=40, seed=2)
+    assert p.dtype == np.int64 and p.shape == (40, 4)
+    assert (p[:, 1] < p[:, 2]).all() and (p[:, 3] == 1).all()
+    assert (p[:, 0] == 0).sum() == 20  # balanced between demonstrations
+    assert (p[p[:, 0] == 0][:, 2] < 5).all() and (p[:, 2] < 9).all()
+    np.testing.assert_array_equal(p, ptrank.sample_pairs([5, 9], pairs=40, seed=2))
+    assert not np.array_equal(p, ptrank.sample_pairs([5, 9], pairs=40, seed=3))
+    assert ptrank.sample_pairs([5, 9]).shape == (140, 4)  # 10 per frame
+    swapped = ptrank.sample_pairs([6], pairs=5, swapped=True)
+    assert swapped.shape == (10, 4) and (swapped[1::2, 3] == 0).all()
+    with pytest.raises(ValueError, match="at least 2 frames"):
+        ptrank.sample_pairs([5, 1])
+    with pytest.raises(ValueError, match="comparisons asked for"):
+        ptrank.sample_pairs([5], pairs=10**12)
+
+
+def test_rank_metrics_match_closed_forms() -> None:
+    # One discordant pair of six: tau = (5 - 1) / 6; rho = 1 - 6 * 2 / (4 * 15).
+    assert ptrank.kendall_tau([1, 2, 3, 4], [1, 2, 4, 3]) == pytest.approx(4 / 6)
+    assert ptrank.spearman(np.array([1.0, 2, 3, 4]), [1, 2, 4, 3]) == pytest.approx(0.8)
+    assert np.isnan(ptrank.kendall_tau([1, 1, 1], [1, 2, 3]))
+    with pytest.raises(ValueError, match="3 values but b has 2"):
+        ptrank.spearman([1, 2, 3], [1, 2])
+
+
+def test_every_learner_is_listed() -> None:
+    names = ptrank.learners()
+    for name in ["gp-ptr", "gp-ltr", "gp-me-irl", "t-rex", "d-rex", "ml-ptr", "ml-ptr-vae", "vae", "gp-ptr-vae"]:
+        assert name in names and names[name]
+
+
+def test_bayes_opt_ucb_finds_a_smooth_bump() -> None:
+    peak = np.array([0.02, 0.03, 0.012])
+
+    def reward(p: np.ndarray) -> float:
+        return float(np.exp(-np.sum((p - peak) ** 2) / (2 * 0.008**2)))
+
+    bo = ptrank.BayesOptUcb([0, 0, 0], [0.05, 0.05, 0.03], seed=0, max_steps=60)
+    assert bo.best() is None
+    for _ in range(60):
+        if bo.converged:
+            break
+        pose = bo.ask()
+        assert pose.shape == (3,) and (pose >= 0).all() and (pose <= [0.05, 0.05, 0.03]).all()
+        bo.tell(pose, reward(pose))
+    best, mean = bo.best()
+    assert np.linalg.norm(best - peak) < 0.004, (best, peak)
+    poses, rewards = bo.history()
+    assert poses.shape == (bo.steps, 3) and rewards.max() > 0.8
+    mu, sd = bo.posterior(peak[None])
+    assert mu.shape == (1,) and sd[0] >= 0
+    assert bo.config["beta"] == 1.0
+    with pytest.raises(ValueError, match="unknown field `betta`"):
+        ptrank.BayesOptUcb([0, 0, 0], [1, 1, 1], betta=2.0)
+    with pytest.raises(ValueError, match="lower"):
+        ptrank.BayesOptUcb([1, 0, 0], [0, 1, 1])
+
+
+def test_ctrl_c_during_fit_raises_keyboard_interrupt(tmp_path: Path) -> None:
+    script = tmp_path / "long_fit.py"
+    script.write_text(
+        textwrap.dedent(
+            """
+            import sys, numpy as np, ptrank
+            rng = np.random.default_rng(0)
+            demos = [np.cumsum(rng.normal(size=(400, 4)), 0).astype(np.float32) for _ in range(4)]
+            print("fitting", flush=True)
+            try:
+                ptrank.fit(demos, "ml-ptr", config={"states": {"epochs": 100000}})
+            except KeyboardInterrupt:
+                print("interrupted", flush=True)
+                sys.exit(7)
+            print("finished", flush=True)
+            """
+        )
+    )
+    proc = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True)
+    assert proc.stdout is not None
+    assert proc.stdout.readline().strip() == "fitting"
+    import signal
+    import time
+
+    time.sleep(1.5)
+    proc.send_signal(signal.SIGINT)
+    try:
+        out, _ = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    assert proc.returncode == 7 and "interrupted" in out
