@@ -70,5 +70,6 @@ class LearnedReward(gymnasium.Wrapper):
         self._last_obs = obs
         info = dict(info)
         info["true_reward"] = float(reward)
-        learned = float(self.model(np.asarray(scored)))
+        # A batch of one: the same arithmetic as LearnedRewardVecEnv's batched predict.
+        learned = float(self.model(np.asarray(scored)[None])[0])
         return obs, learned, terminated, truncated, info

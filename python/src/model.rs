@@ -7,7 +7,7 @@ use std::sync::mpsc::{self, RecvTimeoutError, Sender};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use ndarray::Array1;
+use ndarray::{Array1, IxDyn};
 use numpy::IntoPyArray;
 use ptrank_core::io::check_output_dir;
 use ptrank_core::{Comparison, Comparisons, Control, Demonstrations, Observer, Progress, UncertainReward};
@@ -49,7 +49,16 @@ pub struct PyRewardModel {
 impl PyRewardModel {
     fn moments(&self, py: Python<'_>, obs: &Bound<'_, PyAny>) -> PyResult<(Array1<f64>, Array1<f64>, bool)> {
         let shape = self.model.obs_shape().to_vec();
-        let a = f32_array(obs, "observations")?;
+        let mut a = f32_array(obs, "observations")?;
+        if shape == [1] {
+            // Scalar states, as `Demonstrations` reads them: a 1-D array is a batch, a 0-d value
+            // one state.
+            match a.ndim() {
+                0 => a = a.into_shape_with_order(IxDyn(&[1])).map_err(|e| invalid(e.to_string()))?,
+                1 => a = a.insert_axis(ndarray::Axis(1)),
+                _ => {}
+            }
+        }
         let single = a.shape() == shape.as_slice();
         let batch = a.ndim() == shape.len() + 1 && a.shape()[1..] == shape[..];
         if !single && !batch {

@@ -30,8 +30,12 @@ def test_demonstrations_keep_shapes_and_scale_uint8(tmp_path: Path) -> None:
     assert d.stacked().shape == (10, 4, 5)
     with pytest.raises(IndexError):
         d[3]
-    # 1-D arrays are sequences of scalar states.
-    assert ptrank.Demonstrations([np.arange(5.0)]).obs_shape == (1,)
+    # 1-D arrays are sequences of scalar states, for predict too.
+    scalar = ptrank.Demonstrations([np.arange(5.0), np.arange(4.0)])
+    assert scalar.obs_shape == (1,)
+    model = ptrank.fit(scalar, config=FAST_GP)
+    np.testing.assert_array_equal(model(np.arange(5.0)), model(np.arange(5.0)[:, None]))
+    assert isinstance(model.predict(np.float64(2.0))[0], float)
     # .npz round trip through the CLI's reader.
     d.save(tmp_path / "d.npz")
     back = ptrank.load_demos(tmp_path / "d.npz")

@@ -56,3 +56,21 @@ def test_cli_and_python_fit_the_same_model(tmp_path: Path, ptrank_bin: str, lear
     mean, std = cli_predict(ptrank_bin, py_dir, npz)
     np.testing.assert_array_equal(mean, py_model.predict(frames)[0])
     np.testing.assert_array_equal(std, py_model.predict(frames)[1])
+
+
+def test_imitation_layouts_written_by_the_cli(tmp_path: Path, ptrank_bin: str) -> None:
+    common = ["simulate", "demos", "--env", "pendulum", "--count", "2", "--expert-steps", "2048", "--seed", "1"]
+    legacy = tmp_path / "legacy.npz"
+    run_cli(ptrank_bin, *common, "--format", "imitation", "--out", str(legacy))
+    with np.load(legacy, allow_pickle=True) as z:
+        infos = z["infos"]
+        # A NumPy object array of dicts, as numpy itself writes one (imitation's legacy layout).
+        assert isinstance(infos, np.ndarray) and infos.dtype == object
+        assert len(infos) == len(z["acts"]) and all(i == {} for i in infos)
+    hf = tmp_path / "hf"
+    run_cli(ptrank_bin, *common, "--format", "imitation-hf", "--out", str(hf))
+    assert (hf / "state.json").is_file() and (hf / "dataset_info.json").is_file()
+    a, b = ptrank.load_demos(legacy), ptrank.load_demos(hf)
+    assert a.lengths == b.lengths and a.obs_shape == b.obs_shape == (3,)
+    for i in range(len(a)):
+        np.testing.assert_array_equal(a[i], b[i])

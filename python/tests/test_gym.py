@@ -39,14 +39,14 @@ def test_learned_reward_scores_the_next_observation_and_keeps_the_true_reward() 
         obs_w, r_w, term_w, trunc_w, info = wrapped.step(action)
         obs_b, r_b, term_b, trunc_b, _ = bare.step(action)
         np.testing.assert_array_equal(obs_w, obs_b)
-        assert r_w == model(obs_b)
+        assert r_w == model(obs_b[None])[0]
         assert info["true_reward"] == r_b
         assert (term_w, trunc_w) == (term_b, trunc_b)
 
     current = LearnedReward(gymnasium.make("Pendulum-v1"), model, timing="current")
     before, _ = current.reset(seed=3)
     _, r, *_ = current.step(np.zeros(1, dtype=np.float32))
-    assert r == model(before)
+    assert r == model(before[None])[0]
 
 
 def test_wrappers_refuse_a_model_of_another_shape() -> None:

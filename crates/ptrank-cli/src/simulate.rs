@@ -7,6 +7,7 @@ use std::time::Instant;
 use anyhow::{Context, Result, bail};
 use clap::builder::{PossibleValue, PossibleValuesParser, TypedValueParser};
 use clap::{Args, Subcommand, ValueEnum};
+use ptrank_core::io::imitation_hf::write_imitation_hf;
 use ptrank_core::io::npz::{write_imitation_npz, write_npz};
 use ptrank_envs::control::ActionSpace;
 use ptrank_experiments::control::{ControlStudy, ControlTask, record_demos, to_demonstrations, train_expert};
@@ -50,7 +51,8 @@ pub struct SimulateDemosArgs {
     /// A TOML file with `count`, `[phantom]` and `[demonstrator]` settings (ultrasound).
     #[arg(long)]
     pub config: Option<PathBuf>,
-    /// Control tasks: the `.npz` layout, ptrank's or imitation's legacy one.
+    /// Control tasks: ptrank's `.npz`, imitation's legacy `.npz`, or imitation's current
+    /// HuggingFace `datasets` folder (`imitation-hf`; `--out` is then a folder).
     #[arg(long, value_enum, default_value = "ptrank")]
     pub format: DemoFormat,
     /// Control tasks: env steps to train the PPO expert (default: 1 000 000 for Pendulum,
@@ -67,7 +69,8 @@ pub struct SimulateDemosArgs {
     /// imitation's `rollout` does).
     #[arg(long)]
     pub deterministic: bool,
-    /// Output: a folder for ultrasound, a `.npz` file for a control task (written atomically).
+    /// Output: a folder for ultrasound and `--format imitation-hf`, a `.npz` file otherwise
+    /// (written atomically).
     #[arg(long)]
     pub out: PathBuf,
 }
@@ -76,7 +79,11 @@ pub struct SimulateDemosArgs {
 pub fn run(cmd: &SimulateCommand) -> Result<()> {
     let SimulateCommand::Demos(a) = cmd;
     if let SimEnv::Control(task) = a.env {
-        crate::output::file(&a.out, &[a.expert.as_deref(), a.save_expert.as_deref()])?;
+        if a.format == DemoFormat::ImitationHf {
+            crate::output::folder(&a.out, &[a.expert.as_deref(), a.save_expert.as_deref()])?;
+        } else {
+            crate::output::file(&a.out, &[a.expert.as_deref(), a.save_expert.as_deref()])?;
+        }
         if let Some(dir) = &a.save_expert {
             crate::output::folder(dir, &[a.expert.as_deref(), Some(&a.out)])?;
         }
@@ -132,7 +139,7 @@ pub fn run(cmd: &SimulateCommand) -> Result<()> {
     Ok(())
 }
 
-/// The `.npz` layouts demonstrations are written in.
+/// The layouts control-task demonstrations are written in.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum DemoFormat {
     /// ptrank's (`obs`, `lengths`, per-transition `actions` and `rewards`).
@@ -140,6 +147,9 @@ pub enum DemoFormat {
     /// imitation's legacy layout (`obs`, `acts`, `rews`, `indices`, `terminal`, `infos`), which
     /// `imitation.data.serialize.load` reads.
     Imitation,
+    /// imitation's current layout: the HuggingFace `datasets` folder that
+    /// `imitation.data.serialize.save` writes (`state.json`, `dataset_info.json`, an Arrow file).
+    ImitationHf,
 }
 
 /// What `simulate demos` needs for a control task.
@@ -215,6 +225,11 @@ fn simulate_control_demos(a: &ControlDemos<'_>) -> Result<()> {
             let terminal = vec![true; episodes.len()];
             let discrete = matches!(env.action_space(), ActionSpace::Discrete(_));
             write_imitation_npz(a.out, &demos, &terminal, discrete)?;
+        }
+        DemoFormat::ImitationHf => {
+            let terminal = vec![true; episodes.len()];
+            let discrete = matches!(env.action_space(), ActionSpace::Discrete(_));
+            write_imitation_hf(a.out, &demos, &terminal, discrete)?;
         }
     }
     let returns: Vec<f64> = episodes.iter().map(|e| e.total_reward()).collect();

@@ -195,3 +195,87 @@ fn imitation_npz_written_by_us_reads_back() {
     }
     assert!(write_imitation_npz(&dir.path().join("x.npz"), &demos, &[true], false).is_err());
 }
+
+fn fixture(name: &str) -> std::path::PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures").join(name)
+}
+
+#[test]
+fn imitation_datasets_folders_made_by_datasets_read_as_written() {
+    // Made by tests/fixtures/make_imitation_hf.py with HuggingFace `datasets`: obs[t] =
+    // [t, demo, t / 10], acts[t] = t, rews[t] = −t.
+    let demos = read_demonstrations(&fixture("imitation-hf-states"), &ReadOptions::default()).unwrap();
+    assert_eq!(demos.len(), 3);
+    assert_eq!(demos.obs_shape(), &[3]);
+    for (demo, (t, n)) in demos.trajectories().iter().zip([5usize, 7, 4]).enumerate() {
+        assert_eq!(t.len(), n);
+        for k in 0..n {
+            assert_eq!(t.frame(k).to_vec(), vec![k as f32, demo as f32, k as f32 / 10.0]);
+        }
+        let acts = t.actions().unwrap();
+        assert_eq!(acts.shape(), &[n - 1, 1]);
+        assert_eq!(acts.column(0).to_vec(), (0..n - 1).map(|k| k as f32).collect::<Vec<_>>());
+        assert_eq!(t.rewards().unwrap().to_vec(), (0..n - 1).map(|k| -(k as f64)).collect::<Vec<_>>());
+    }
+    // uint8 frames [T+1, 4, 5] scaled by 1/255; int64 discrete actions; no rewards.
+    let images = read_demonstrations(&fixture("imitation-hf-images"), &ReadOptions::default()).unwrap();
+    assert_eq!(images.obs_shape(), &[4, 5]);
+    assert_eq!(images.trajectories().iter().map(Trajectory::len).collect::<Vec<_>>(), vec![3, 4]);
+    let frame = images.trajectories()[1].frame(2);
+    assert_eq!(frame[7], (10 * 2 + 1 + 2) as f32 / 255.0); // pixel (y 1, x 2)
+    assert!(images.trajectories()[0].rewards().is_none());
+}
+
+#[test]
+fn imitation_datasets_folders_written_by_us_read_back() {
+    use ptrank_core::io::imitation_hf::write_imitation_hf;
+    let dir = tempfile::tempdir().unwrap();
+    let demos = control_like_demos();
+    for discrete in [false, true] {
+        let out = dir.path().join(format!("hf-{discrete}"));
+        write_imitation_hf(&out, &demos, &[true, false], discrete).unwrap();
+        for file in ["state.json", "dataset_info.json", "data-00000-of-00001.arrow"] {
+            assert!(out.join(file).is_file(), "{file}");
+        }
+        let back = read_demonstrations(&out, &ReadOptions::default()).unwrap();
+        assert_eq!(back.len(), 2);
+        for (a, b) in demos.trajectories().iter().zip(back.trajectories()) {
+            assert_eq!(a.obs(), b.obs());
+            assert_eq!(a.rewards().unwrap().to_vec(), b.rewards().unwrap().to_vec());
+            if !discrete {
+                assert_eq!(a.actions().unwrap(), b.actions().unwrap());
+            }
+        }
+        // Replacing our own folder is fine; the marker keeps it ours.
+        write_imitation_hf(&out, &demos, &[true, false], discrete).unwrap();
+    }
+}
+
+#[test]
+fn broken_imitation_datasets_folders_are_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let src = fixture("imitation-hf-states");
+    let copy = |name: &str| {
+        let d = dir.path().join(name);
+        std::fs::create_dir(&d).unwrap();
+        for f in ["state.json", "dataset_info.json", "data-00000-of-00001.arrow"] {
+            std::fs::copy(src.join(f), d.join(f)).unwrap();
+        }
+        d
+    };
+    let truncated = copy("truncated");
+    let arrow = truncated.join("data-00000-of-00001.arrow");
+    let bytes = std::fs::read(&arrow).unwrap();
+    std::fs::write(&arrow, &bytes[..bytes.len() / 2]).unwrap();
+    let e = read_demonstrations(&truncated, &ReadOptions::default()).unwrap_err().to_string();
+    assert!(e.contains("data-00000-of-00001.arrow") && e.contains("Arrow"), "{e}");
+    let escaping = copy("escaping");
+    std::fs::write(escaping.join("state.json"), r#"{"_data_files": [{"filename": "../x.arrow"}]}"#).unwrap();
+    let e = read_demonstrations(&escaping, &ReadOptions::default()).unwrap_err().to_string();
+    assert!(e.contains("state.json") && e.contains("not a file name"), "{e}");
+    let garbage = copy("garbage");
+    std::fs::write(garbage.join("data-00000-of-00001.arrow"), b"\xff\xff\xff\xff\x10\x00\x00\x00garbage garbage!")
+        .unwrap();
+    let e = read_demonstrations(&garbage, &ReadOptions::default()).unwrap_err().to_string();
+    assert!(e.contains("Arrow"), "{e}");
+}

@@ -4,13 +4,16 @@
 //! 1. a folder with one sub-folder of PNG/JPEG frames per demonstration ([`images`]), or one CSV
 //!    file per demonstration ([`table`]); a single `.csv` file is one demonstration;
 //! 2. a ptrank `.npz` (`obs`, `lengths`, optional `poses`, `rewards`, `actions`) ([`npz`]);
-//! 3. a legacy `imitation` `.npz` (`obs`, `acts`, `indices`, optional `rews`) ([`npz`]).
+//! 3. a legacy `imitation` `.npz` (`obs`, `acts`, `indices`, optional `rews`) ([`npz`]);
+//! 4. imitation's current format, a HuggingFace `datasets` folder (`state.json`, Arrow files)
+//!    ([`imitation_hf`]).
 //!
 //! Errors name the file and the problem in one line. Writers never leave half-written output:
 //! they write a temporary file beside the target and rename it ([`atomic`]).
 
 pub mod atomic;
 pub mod images;
+pub mod imitation_hf;
 pub mod npz;
 pub mod rewards;
 pub mod table;
@@ -62,6 +65,9 @@ pub fn read_demonstrations(path: &Path, options: &ReadOptions) -> Result<Demonst
 }
 
 fn read_folder(dir: &Path, options: &ReadOptions) -> Result<Demonstrations> {
+    if imitation_hf::is_dataset(dir) {
+        return imitation_hf::read_imitation_hf(dir);
+    }
     let mut subdirs = Vec::new();
     let mut csvs = Vec::new();
     let mut images_here = 0usize;

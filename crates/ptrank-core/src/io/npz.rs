@@ -513,25 +513,67 @@ pub fn write_imitation_npz(path: &Path, demos: &Demonstrations, terminal: &[bool
 }
 
 /// A `.npy` of a 1-D object array of `n` empty dicts, as `np.save` writes one: the header with
-/// `descr '|O'`, then a pickle (protocol 2) of the elements, which `np.load(allow_pickle=True)`
-/// returns as they are. (ptrank's reader skips such arrays.)
+/// `descr '|O'`, then a pickle (protocol 3, np.save's) of the array itself, so
+/// `np.load(allow_pickle=True)` returns a NumPy object array of dicts (not a list). The array is
+/// rebuilt by `numpy.core.multiarray._reconstruct`, the name every NumPy release unpickles (2.x
+/// maps it to `numpy._core` without a warning). ptrank's reader skips such arrays.
 fn empty_dicts_npy(n: usize) -> Vec<u8> {
     let dict = format!("{{'descr': '|O', 'fortran_order': False, 'shape': ({n},), }}");
     // magic (6) + version (2) + header length (2) + header, padded with spaces to a multiple of
     // 64 and ended by a newline.
     let unpadded = 10 + dict.len() + 1;
     let header = format!("{dict}{}\n", " ".repeat(unpadded.next_multiple_of(64) - unpadded));
-    let mut out = Vec::with_capacity(10 + header.len() + n + 8);
+    let mut out = Vec::with_capacity(10 + header.len() + 200 + n);
     out.extend_from_slice(b"\x93NUMPY\x01\x00");
     out.extend_from_slice(&(header.len() as u16).to_le_bytes());
     out.extend_from_slice(header.as_bytes());
-    // PROTO 2, EMPTY_LIST, then MARK, n × EMPTY_DICT, APPENDS (absent when n = 0), STOP.
-    out.extend_from_slice(&[0x80, 0x02, b']']);
-    if n > 0 {
-        out.push(b'(');
-        out.extend(std::iter::repeat_n(b'}', n));
-        out.push(b'e');
-    }
-    out.push(b'.');
+    out.extend_from_slice(&object_array_pickle(n));
     out
+}
+
+/// Pickle opcodes (protocol 3) of `numpy.ndarray` of shape `(n,)`, dtype object, holding `n`
+/// empty dicts: `_reconstruct(ndarray, (0,), b'b')`, then `__setstate__((1, (n,), dtype('O8'),
+/// False, [{}, …]))`.
+fn object_array_pickle(n: usize) -> Vec<u8> {
+    let mut p = vec![0x80, 0x03]; // PROTO 3
+    let unicode = |p: &mut Vec<u8>, s: &str| {
+        p.push(b'X'); // BINUNICODE
+        p.extend_from_slice(&(s.len() as u32).to_le_bytes());
+        p.extend_from_slice(s.as_bytes());
+    };
+    let int = |p: &mut Vec<u8>, v: i64| {
+        p.push(b'J'); // BININT (4 bytes); n of an npz entry fits: its header holds it too
+        p.extend_from_slice(&(v as i32).to_le_bytes());
+    };
+    p.extend_from_slice(b"cnumpy.core.multiarray\n_reconstruct\n"); // GLOBAL
+    p.extend_from_slice(b"cnumpy\nndarray\n");
+    int(&mut p, 0);
+    p.push(0x85); // TUPLE1
+    p.extend_from_slice(&[b'C', 1, b'b']); // SHORT_BINBYTES b'b'
+    p.push(0x87); // TUPLE3
+    p.push(b'R'); // REDUCE
+    p.push(b'('); // MARK: the state tuple
+    int(&mut p, 1);
+    int(&mut p, n as i64);
+    p.push(0x85); // TUPLE1: the shape
+    p.extend_from_slice(b"cnumpy\ndtype\n");
+    unicode(&mut p, "O8");
+    p.extend_from_slice(&[0x89, 0x88, 0x87, b'R']); // False, True, TUPLE3, REDUCE
+    p.push(b'('); // the dtype's state: (3, '|', None, None, None, -1, -1, 63)
+    int(&mut p, 3);
+    unicode(&mut p, "|");
+    p.extend_from_slice(b"NNN");
+    int(&mut p, -1);
+    int(&mut p, -1);
+    int(&mut p, 63);
+    p.extend_from_slice(b"tb"); // TUPLE, BUILD
+    p.push(0x89); // NEWFALSE: not Fortran order
+    p.push(b']'); // EMPTY_LIST
+    if n > 0 {
+        p.push(b'(');
+        p.extend(std::iter::repeat_n(b'}', n));
+        p.push(b'e'); // APPENDS
+    }
+    p.extend_from_slice(b"tb."); // TUPLE, BUILD, STOP
+    p
 }
