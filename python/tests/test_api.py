@@ -257,3 +257,25 @@ def test_ctrl_c_during_fit_raises_keyboard_interrupt(tmp_path: Path) -> None:
     finally:
         proc.kill()
     assert proc.returncode == 7 and "interrupted" in out
+
+
+def test_fit_and_predict_release_the_gil(demos_list: list) -> None:
+    import threading
+
+    d = ptrank.Demonstrations(demos_list)
+    done = threading.Event()
+    result: dict = {}
+
+    def work() -> None:
+        result["model"] = ptrank.fit(d, "ml-ptr", config={"states": {"epochs": 200}})
+        done.set()
+
+    worker = threading.Thread(target=work)
+    worker.start()
+    spins = 0
+    while not done.is_set():
+        spins += 1  # runs only while the fit does not hold the GIL
+    worker.join()
+    # Holding the GIL for the whole fit would leave this loop a handful of turns at most.
+    assert spins > 10_000, spins
+    assert result["model"].learner == "ml-ptr"

@@ -104,7 +104,12 @@ impl Comparisons {
                 text.parse::<usize>().map_err(|_| {
                     Error::format(
                         path,
-                        format!("row {}: `{}` = `{text}` is not a non-negative integer", row + 2, want[k]),
+                        format!(
+                            "row {}: `{}` = `{}` is not a non-negative integer",
+                            row + 2,
+                            want[k],
+                            crate::error::quote(text)
+                        ),
                     )
                 })
             };

@@ -92,3 +92,63 @@ fn messages_name_the_real_cause() {
     let e = err(&csv);
     assert!(e.contains("line 2, column 1") && e.contains("outside float32's range"), "{e}");
 }
+
+#[test]
+fn untrusted_bytes_in_messages_are_escaped_and_cut() {
+    let dir = tempfile::tempdir().unwrap();
+    // A cell that would clear the terminal, then a kilobyte of junk; a file name with a newline.
+    let cell = format!("\u{1b}[2J{}", "x".repeat(1000));
+    let path = dir.path().join("evil\nname.csv");
+    std::fs::write(&path, format!("a,b\n1,{cell}\n2,3\n")).unwrap();
+    let e =
+        ptrank_core::io::read_demonstrations(&path, &ptrank_core::io::ReadOptions::default()).unwrap_err().to_string();
+    assert!(!e.contains('\n') && !e.contains('\u{1b}'), "{e:?}");
+    assert!(e.contains("evil\\nname.csv") && e.contains("\\u{1b}[2J") && e.contains('…'), "{e}");
+    assert!(e.chars().count() < 400, "{} chars: {e}", e.chars().count());
+    // A very long path keeps its file name.
+    let long = std::path::PathBuf::from(format!("/{}/demos.npz", "d".repeat(500)));
+    let shown = ptrank_core::error::shown(&long);
+    assert!(shown.starts_with('…') && shown.ends_with("demos.npz") && shown.chars().count() <= 121, "{shown}");
+}
+
+/// CRC-32 (IEEE) of PNG chunks.
+fn crc32(bytes: &[u8]) -> u32 {
+    let mut c = 0xffff_ffffu32;
+    for &b in bytes {
+        c ^= u32::from(b);
+        for _ in 0..8 {
+            c = if c & 1 == 1 { 0xedb8_8320 ^ (c >> 1) } else { c >> 1 };
+        }
+    }
+    !c
+}
+
+/// A PNG whose header declares `w × h` gray pixels (and holds almost no image data).
+fn png_header(w: u32, h: u32) -> Vec<u8> {
+    let mut out = b"\x89PNG\r\n\x1a\n".to_vec();
+    let mut chunk = |kind: &[u8], data: &[u8]| {
+        out.extend((data.len() as u32).to_be_bytes());
+        let mut body = kind.to_vec();
+        body.extend(data);
+        out.extend(&body);
+        out.extend(crc32(&body).to_be_bytes());
+    };
+    let mut ihdr = w.to_be_bytes().to_vec();
+    ihdr.extend(h.to_be_bytes());
+    ihdr.extend([8, 0, 0, 0, 0]); // 8-bit gray, deflate, no filter, no interlace
+    chunk(b"IHDR", &ihdr);
+    chunk(b"IDAT", &[0x78, 0x9c, 0x03, 0x00, 0x00, 0x00, 0x00, 0x01]); // an empty zlib stream
+    chunk(b"IEND", &[]);
+    out
+}
+
+#[test]
+fn a_frame_declaring_huge_dimensions_is_refused_before_decoding() {
+    let dir = tempfile::tempdir().unwrap();
+    let demo = dir.path().join("demo0");
+    std::fs::create_dir(&demo).unwrap();
+    std::fs::write(demo.join("f0.png"), png_header(100_000, 100_000)).unwrap();
+    std::fs::write(demo.join("f1.png"), png_header(100_000, 100_000)).unwrap();
+    let e = read_demonstrations(dir.path(), &ReadOptions::default()).unwrap_err().to_string();
+    assert!(e.contains("f0.png") && e.contains("100000 × 100000") && e.contains("PTRANK_MAX_IMAGE_SIDE"), "{e}");
+}

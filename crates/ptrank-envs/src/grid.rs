@@ -25,6 +25,10 @@ impl GridAction {
     pub const ALL: [GridAction; 4] = [GridAction::Up, GridAction::Down, GridAction::Left, GridAction::Right];
 }
 
+/// Largest grid side the learners and studies accept: 200 × 200 = 40 000 cells, whose GP-ME-IRL
+/// kernel matrix alone is 12.8 GB.
+pub const MAX_GRID_SIZE: usize = 200;
+
 /// The grid world.
 ///
 /// True reward: `peak · exp(−‖c − goal‖² / (2 width²))` in cell units. Defaults (by

@@ -230,8 +230,8 @@ pub struct EnvOutcome {
 impl GridStudy {
     /// Checks ranges.
     pub fn validate(&self) -> Result<()> {
-        if self.size < 2 {
-            bail!("size must be at least 2");
+        if !(2..=ptrank_envs::grid::MAX_GRID_SIZE).contains(&self.size) {
+            bail!("size = {} must be between 2 and {}", self.size, ptrank_envs::grid::MAX_GRID_SIZE);
         }
         if !(self.width > 0.0 && self.peak > 0.0) {
             bail!("peak and width must be positive");

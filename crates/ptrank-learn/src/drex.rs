@@ -93,8 +93,12 @@ impl DrexConfig {
     /// Checks ranges.
     pub fn validate(&self) -> Result<()> {
         let bad = |m: &str| Err(Error::InvalidConfig(format!("d-rex: {m}")));
-        if self.grid_size < 2 {
-            return bad("grid_size must be at least 2");
+        if !(2..=ptrank_envs::grid::MAX_GRID_SIZE).contains(&self.grid_size) {
+            return Err(Error::InvalidConfig(format!(
+                "d-rex: grid_size = {} must be between 2 and {}",
+                self.grid_size,
+                ptrank_envs::grid::MAX_GRID_SIZE
+            )));
         }
         if self.noise.len() < 2 || self.noise.iter().any(|e| !(0.0..=1.0).contains(e)) {
             return bad("need at least two noise levels in [0, 1]");

@@ -253,6 +253,10 @@ impl Resolve for GpPtrConfig {
                 self.inducing.max_iterations = it;
             }
         } else {
+            if self.inference == Inference::Dense {
+                let states = IdentityEncoder.encode(data.demos.stacked_obs().view())?;
+                check_dense_memory(ptrank_gp::ptr::merge_duplicates(states.view()).0.len())?;
+            }
             let why = "this fit is dense (set inference = \"inducing\" or --inducing M to use them)";
             refuse_unused(&self.inducing, &InducingConfig::default(), "inducing", why)?;
             if o.batch.is_some() {
@@ -266,6 +270,22 @@ impl Resolve for GpPtrConfig {
         }
         self.validate()
     }
+}
+
+/// Refuses a dense fit whose `N × N` matrices cannot fit: about 7 of them are live per step
+/// (215 MiB measured at N = 2000, docs/PERFORMANCE.md), bounded by `PTRANK_MAX_ARRAY_BYTES`.
+fn check_dense_memory(unique_states: usize) -> Result<()> {
+    let need = 7.0 * 8.0 * (unique_states as f64).powi(2);
+    let limit = ptrank_core::io::npz::max_array_bytes() as f64;
+    if need > limit {
+        let gib = |b: f64| b / f64::from(1u32 << 30);
+        return Err(Error::InvalidConfig(format!(
+            "inference = \"dense\" on {unique_states} unique states needs about {:.1} GiB (N × N matrices), over the {:.1} GiB bound (PTRANK_MAX_ARRAY_BYTES): use inference = \"inducing\" (memory linear in N)",
+            gib(need),
+            gib(limit)
+        )));
+    }
+    Ok(())
 }
 
 fn fit_entry(text: Option<&str>, o: &Overrides, data: &FitData<'_>, seed: u64, run: &mut Run<'_>) -> Result<Fitted> {

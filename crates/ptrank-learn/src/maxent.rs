@@ -210,8 +210,12 @@ impl GpMeIrlConfig {
     /// Checks ranges.
     pub fn validate(&self) -> Result<()> {
         let bad = |m: &str| Err(Error::InvalidConfig(format!("gp-me-irl: {m}")));
-        if self.grid_size < 2 {
-            return bad("grid_size must be at least 2");
+        if !(2..=ptrank_envs::grid::MAX_GRID_SIZE).contains(&self.grid_size) {
+            return Err(Error::InvalidConfig(format!(
+                "gp-me-irl: grid_size = {} must be between 2 and {}",
+                self.grid_size,
+                ptrank_envs::grid::MAX_GRID_SIZE
+            )));
         }
         if !(self.noise > 0.0 && self.noise.is_finite()) {
             return bad("noise must be positive");

@@ -166,6 +166,12 @@ impl ArrayStore {
             }
             let a = ArrayD::from_shape_vec(IxDyn(view.shape()), values)
                 .map_err(|e| Error::format(path, format!("array `{name}`: {e}")))?;
+            if let Some(problem) = out_of_domain(&name, &a) {
+                return Err(Error::format(
+                    path,
+                    format!("array `{name}` {problem}: the file was edited or is corrupt"),
+                ));
+            }
             arrays.insert(name, a);
         }
         Ok(Self { arrays, arrays32 })
@@ -185,6 +191,35 @@ impl ArrayStore {
             ))),
         }
     }
+}
+
+/// What is wrong with a stored array whose values have a domain: variances (`*_var`, the
+/// diagonal of `*_cov`) are never negative, length scales are positive. A checksum only shows
+/// that a file is as written, not that the values make sense.
+fn out_of_domain(name: &str, a: &ArrayD<f64>) -> Option<String> {
+    if name.ends_with("_var") {
+        return a
+            .iter()
+            .enumerate()
+            .find(|(_, v)| **v < 0.0)
+            .map(|(i, v)| format!("holds a negative variance ({v} at element {i})"));
+    }
+    if name.ends_with("_cov") && a.ndim() == 2 {
+        if a.shape()[0] != a.shape()[1] {
+            return Some(format!("is a covariance of shape {:?}, not square", a.shape()));
+        }
+        return (0..a.shape()[0])
+            .find(|&i| a[[i, i]] < 0.0)
+            .map(|i| format!("holds a negative variance ({} on the diagonal, row {})", a[[i, i]], i + 1));
+    }
+    if name == "lengthscale" {
+        return a
+            .iter()
+            .enumerate()
+            .find(|(_, v)| **v <= 0.0)
+            .map(|(i, v)| format!("holds a length scale that is not positive ({v} at element {i})"));
+    }
+    None
 }
 
 /// FNV-1a, 64 bit: detects edited or truncated weights (not a cryptographic hash).
@@ -236,6 +271,9 @@ pub fn manifest(
     }
 }
 
+/// Most values in one observation a model folder may declare (a 16 384 × 16 384 frame).
+pub const MAX_OBS_VALUES: usize = 1 << 28;
+
 /// Reads and checks a model folder's manifest and arrays.
 pub fn read_model(dir: &Path) -> Result<(Manifest, ArrayStore)> {
     if !dir.is_dir() {
@@ -262,6 +300,15 @@ pub fn read_model(dir: &Path) -> Result<(Manifest, ArrayStore)> {
     }
     if manifest.obs_shape.is_empty() || manifest.obs_shape.contains(&0) {
         return Err(Error::format(&mpath, format!("invalid observation shape {:?}", manifest.obs_shape)));
+    }
+    match manifest.obs_shape.iter().try_fold(1usize, |acc, &d| acc.checked_mul(d)) {
+        Some(n) if n <= MAX_OBS_VALUES => {}
+        _ => {
+            return Err(Error::format(
+                &mpath,
+                format!("observation shape {:?} holds over {MAX_OBS_VALUES} values", manifest.obs_shape),
+            ));
+        }
     }
     let wpath = dir.join(WEIGHTS);
     let bytes = std::fs::read(&wpath).map_err(|e| Error::io(&wpath, e))?;
@@ -321,5 +368,32 @@ mod tests {
             assert!(err.contains("non-finite value in `weights`") && err.contains("nothing was saved"), "{err}");
             assert!(!out.exists());
         }
+    }
+
+    #[test]
+    fn stored_values_outside_their_domain_are_refused_on_load() {
+        let dir = tempfile::tempdir().unwrap();
+        let cases: [(&str, ArrayD<f64>, &str); 4] = [
+            ("reward_var", ndarray::arr1(&[0.1, -1e-3]).into_dyn(), "negative variance (-0.001 at element 1)"),
+            ("reward_cov", ndarray::arr2(&[[1.0, 0.0], [0.0, -2.0]]).into_dyn(), "diagonal, row 2"),
+            ("reward_cov", ndarray::Array2::<f64>::zeros((2, 3)).into_dyn(), "not square"),
+            ("lengthscale", ndarray::arr1(&[0.0]).into_dyn(), "not positive"),
+        ];
+        for (k, (name, array, want)) in cases.into_iter().enumerate() {
+            let mut store = ArrayStore::default();
+            store.insert(name, array);
+            let out = dir.path().join(format!("m{k}"));
+            let m = manifest("gp-ptr", Some(0), &[2], serde_json::Value::Null, serde_json::Value::Null);
+            // The checksum is right: the values themselves are what is wrong.
+            write_model(&out, m, &store, &[]).unwrap();
+            let err = read_model(&out).unwrap_err().to_string();
+            assert!(err.contains(name) && err.contains(want) && err.contains("weights.safetensors"), "{err}");
+        }
+        let mut fine = ArrayStore::default();
+        fine.insert("reward_var", ndarray::arr1(&[0.0, 2.0]).into_dyn());
+        let out = dir.path().join("fine");
+        write_model(&out, manifest("gp-ptr", None, &[2], serde_json::Value::Null, serde_json::Value::Null), &fine, &[])
+            .unwrap();
+        assert!(read_model(&out).is_ok());
     }
 }

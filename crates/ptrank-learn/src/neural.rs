@@ -132,6 +132,7 @@ impl Resolve for MlPtrConfig {
                 )));
             }
             apply_training(&mut self.states, o);
+            self.mlp.validate()?;
             self.states.validate()
         }
     }
@@ -744,6 +745,7 @@ impl NeuralModel {
                 if features != m.obs_shape.iter().product::<usize>() {
                     return Err(Error::format(&mpath, "the net's input width does not match the observation shape"));
                 }
+                mlp.validate().map_err(|e| Error::format(&mpath, e.to_string()))?;
                 let fresh = params::seeded(0, &device, |d| RewardMlp::new(features, &mlp, d));
                 NeuralNet::States(params::import(fresh, arrays, &w)?, mlp)
             }

@@ -187,3 +187,85 @@ fn one_fit_entry_point_fits_saves_and_loads_a_baseline_and_gp_ptr() {
     let msg = entry.fit(None, &o, &data, 0, &mut Run::silent()).unwrap_err().to_string();
     assert!(msg.contains("--pairs does not apply to gp-ltr"), "{msg}");
 }
+
+#[test]
+fn absurd_settings_are_refused_up_front_with_their_bound() {
+    let states = state_demos();
+    let images = image_demos();
+    let cases: &[(&str, &str, &Demonstrations, &str)] = &[
+        ("gp-ptr", "[advi]\nmc_samples = 1000000000\n", &states, "mc_samples = 1000000000 must be between 1 and 1000"),
+        (
+            "gp-ptr",
+            "[advi]\nquadrature_nodes = 100000\n",
+            &states,
+            "quadrature_nodes = 100000 must be between 2 and 200",
+        ),
+        (
+            "gp-ptr",
+            "inference = \"inducing\"\n[inducing]\npoints = 1000000\n",
+            &states,
+            "points = 1000000 is over 20000",
+        ),
+        ("ml-ptr", "[mlp]\nhidden = 10000000\n", &states, "hidden = 10000000 must be between 1 and 16384"),
+        ("vae", "[vae]\nimage_size = 1048576\n", &images, "image_size = 1048576 is over 1024"),
+        ("vae", "[vae]\ndense = 100000000\n", &images, "dense = 100000000 is over"),
+        ("gp-me-irl", "grid_size = 100000\n", &states, "grid_size = 100000 must be between 2 and 200"),
+        ("d-rex", "grid_size = 100000\n", &states, "grid_size = 100000 must be between 2 and 200"),
+    ];
+    for (learner, text, demos, want) in cases {
+        let entry = catalogue::learner(learner).unwrap();
+        let e = (entry.resolve)(Some(text), &Overrides::default(), &FitData::new(demos)).unwrap_err().to_string();
+        assert!(e.contains(want), "{learner} with {text:?}: {e}");
+    }
+    // Pair counts: refused before any list grows.
+    let entry = catalogue::learner("gp-ptr").unwrap();
+    let o = Overrides { pairs: Some(usize::MAX / 4), ..Overrides::default() };
+    let e = entry.fit(None, &o, &FitData::new(&states), 0, &mut Run::silent()).unwrap_err().to_string();
+    assert!(e.contains("comparisons asked for"), "{e}");
+    // A dense fit whose N × N matrices cannot fit is refused before it starts.
+    let n = 30_000;
+    let many = Trajectory::from_states(Array2::from_shape_fn((n, 1), |(t, _)| t as f32)).unwrap();
+    let many = Demonstrations::new(vec![many]).unwrap();
+    let e = (entry.resolve)(Some("inference = \"dense\"\n"), &Overrides::default(), &FitData::new(&many))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("30000 unique states needs about") && e.contains("inducing"), "{e}");
+}
+
+#[test]
+fn damaged_model_folders_are_errors_not_panics() {
+    use rand::RngExt;
+    let dir = tempfile::tempdir().unwrap();
+    let demos = state_demos();
+    let mut rng = ptrank_core::rng_from_seed(16);
+    for (learner, config) in [("gp-ptr", "[advi]\nmax_iterations = 50\n"), ("ml-ptr", "[states]\nepochs = 1\n")] {
+        let entry = catalogue::learner(learner).unwrap();
+        let fitted =
+            entry.fit(Some(config), &Overrides::default(), &FitData::new(&demos), 0, &mut Run::silent()).unwrap();
+        let out = dir.path().join(learner);
+        fitted.model.save(&out, Some(0)).unwrap();
+        let manifest = out.join("model.json");
+        let good = std::fs::read(&manifest).unwrap();
+        for case in 0..200 {
+            let mut b = good.clone();
+            for _ in 0..rng.random_range(1..4) {
+                let i = rng.random_range(0..b.len());
+                match rng.random_range(0..3) {
+                    // Digits changed: shapes, sizes and settings become absurd but stay valid JSON.
+                    0 if b[i].is_ascii_digit() => b[i] = b"0123456789"[rng.random_range(0..10)],
+                    1 => b.insert(i, b"9"[0]),
+                    _ => b[i] ^= 1 << rng.random_range(0..8),
+                }
+            }
+            std::fs::write(&manifest, &b).unwrap();
+            let outcome = std::panic::catch_unwind(|| SavedModel::load(&out));
+            match outcome {
+                Err(_) => panic!("{learner}, case {case}: loading panicked"),
+                Ok(Err(e)) => assert!(!e.to_string().contains('\n'), "{learner}, case {case}: {e}"),
+                Ok(Ok(m)) => assert_eq!(m.learner(), learner),
+            }
+        }
+        std::fs::write(&manifest, &good).unwrap();
+        assert!(SavedModel::load(&out).is_ok());
+    }
+}

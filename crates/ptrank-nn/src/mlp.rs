@@ -38,6 +38,20 @@ pub struct RewardMlpConfig {
     pub hidden: usize,
 }
 
+impl RewardMlpConfig {
+    /// Checks the width.
+    pub fn validate(&self) -> ptrank_core::Result<()> {
+        if self.hidden == 0 || self.hidden > crate::vae::MAX_WIDTH {
+            return Err(ptrank_core::Error::InvalidConfig(format!(
+                "[mlp] hidden = {} must be between 1 and {}",
+                self.hidden,
+                crate::vae::MAX_WIDTH
+            )));
+        }
+        Ok(())
+    }
+}
+
 impl Default for RewardMlpConfig {
     fn default() -> Self {
         Self { hidden: 32 }

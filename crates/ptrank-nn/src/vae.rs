@@ -43,6 +43,12 @@ impl Default for ConvVaeConfig {
 
 const CHANNELS: [usize; 4] = [32, 64, 128, 256];
 
+/// Largest square input of the conv nets (the paper: 112).
+pub const MAX_IMAGE_SIZE: usize = 1024;
+
+/// Widest dense layer of any net (a 16 384-wide square layer is 1 GiB of f32 weights).
+pub const MAX_WIDTH: usize = 16_384;
+
 impl ConvVaeConfig {
     /// Checks the sizes.
     pub fn validate(&self) -> Result<()> {
@@ -52,8 +58,22 @@ impl ConvVaeConfig {
                 self.image_size
             )));
         }
+        if self.image_size > MAX_IMAGE_SIZE {
+            return Err(Error::InvalidConfig(format!(
+                "image_size = {} is over {MAX_IMAGE_SIZE} (the first convolution's activations alone would need {:.1} GiB per frame)",
+                self.image_size,
+                (self.image_size as f64 / 2.0).powi(2) * 32.0 * 4.0 / f64::from(1u32 << 30)
+            )));
+        }
         if self.latent == 0 || self.dense == 0 || self.reward_hidden == 0 {
             return Err(Error::InvalidConfig("latent, dense and reward_hidden must be at least 1".into()));
+        }
+        for (name, v) in [("latent", self.latent), ("dense", self.dense), ("reward_hidden", self.reward_hidden)] {
+            if v > MAX_WIDTH {
+                return Err(Error::InvalidConfig(format!(
+                    "{name} = {v} is over the widest layer allowed, {MAX_WIDTH}"
+                )));
+            }
         }
         Ok(())
     }

@@ -4,6 +4,7 @@ use std::path::{Path, PathBuf};
 
 use ndarray::Array2;
 
+use super::npz::max_array_bytes;
 use super::{ReadOptions, extension, natural_sort_paths, table};
 use crate::{Error, Result, Trajectory};
 
@@ -18,6 +19,39 @@ pub fn has_images(dir: &Path) -> bool {
     std::fs::read_dir(dir)
         .map(|entries| entries.flatten().any(|e| e.path().is_file() && is_image(&e.path())))
         .unwrap_or(false)
+}
+
+/// Largest side of a frame, in pixels: 16 384, or `PTRANK_MAX_IMAGE_SIDE`. A PNG header can
+/// declare 2³¹ × 2³¹ pixels in a few bytes; such a frame is refused before it is decoded.
+pub fn max_image_side() -> u32 {
+    std::env::var("PTRANK_MAX_IMAGE_SIDE").ok().and_then(|v| v.trim().parse().ok()).unwrap_or(16_384)
+}
+
+/// Decodes one frame within [`max_image_side`] and [`max_array_bytes`] (the decoder's own
+/// allocation limit).
+fn decode_bounded(frame: &Path) -> Result<image::DynamicImage> {
+    let reader = image::ImageReader::open(frame)
+        .map_err(|e| Error::io(frame, e))?
+        .with_guessed_format()
+        .map_err(|e| Error::io(frame, e))?;
+    let (w, h) = reader.into_dimensions().map_err(|e| Error::format(frame, format!("cannot decode image: {e}")))?;
+    let side = max_image_side();
+    if w > side || h > side {
+        return Err(Error::format(
+            frame,
+            format!("is {w} × {h} pixels, over the {side}-pixel side limit (PTRANK_MAX_IMAGE_SIDE raises it)"),
+        ));
+    }
+    let mut reader = image::ImageReader::open(frame)
+        .map_err(|e| Error::io(frame, e))?
+        .with_guessed_format()
+        .map_err(|e| Error::io(frame, e))?;
+    let mut limits = image::Limits::default();
+    limits.max_image_width = Some(side);
+    limits.max_image_height = Some(side);
+    limits.max_alloc = Some(max_array_bytes());
+    reader.limits(limits);
+    reader.decode().map_err(|e| Error::format(frame, format!("cannot decode image: {e}")))
 }
 
 /// Reads one demonstration: the frames of `dir` in natural name order, scaled to `[0, 1]`.
@@ -40,7 +74,7 @@ pub fn read_frame_folder(dir: &Path, options: &ReadOptions) -> Result<Trajectory
     let mut shape: Option<Vec<usize>> = None;
     let mut data: Vec<f32> = Vec::new();
     for frame in &frames {
-        let img = image::open(frame).map_err(|e| Error::format(frame, format!("cannot decode image: {e}")))?;
+        let img = decode_bounded(frame)?;
         let (w, h) = (img.width() as usize, img.height() as usize);
         let color = options.keep_color && img.color().has_color();
         let (this_shape, pixels) =
@@ -54,6 +88,16 @@ pub fn read_frame_folder(dir: &Path, options: &ReadOptions) -> Result<Trajectory
                 ));
             }
             Some(_) => {}
+        }
+        let bytes = (data.len() + pixels.len()) as u64 * 4;
+        if bytes > max_array_bytes() {
+            return Err(Error::format(
+                dir,
+                format!(
+                    "its frames need over {bytes} bytes as float32, more than the {}-byte limit (PTRANK_MAX_ARRAY_BYTES raises it)",
+                    max_array_bytes()
+                ),
+            ));
         }
         data.extend(pixels.into_iter().map(|v| v.clamp(0.0, 1.0)));
     }

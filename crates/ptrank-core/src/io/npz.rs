@@ -120,7 +120,7 @@ fn declared(header: &str) -> Option<(Vec<u64>, u64)> {
     let after = |key: &str| header.find(key).map(|i| &header[i + key.len()..]);
     let descr = after("'descr':")?.trim_start();
     let quote = descr.chars().next()?;
-    let descr = descr[1..].split(quote).next()?;
+    let descr = descr[quote.len_utf8()..].split(quote).next()?;
     let digits: String = descr.chars().skip_while(|c| !c.is_ascii_digit()).collect();
     if descr.contains('O') || digits.is_empty() {
         return None;

@@ -65,12 +65,19 @@ pub fn read_truth_csv(path: &Path) -> Result<Vec<TruthRow>> {
         let get = |c: usize| rec.get(c).unwrap_or("");
         let int = |c: usize, name: &str| {
             get(c).parse::<usize>().map_err(|_| {
-                Error::format(path, format!("line {}: `{name}` = `{}` is not a non-negative integer", r + 2, get(c)))
+                Error::format(
+                    path,
+                    format!(
+                        "line {}: `{name}` = `{}` is not a non-negative integer",
+                        r + 2,
+                        crate::error::quote(get(c))
+                    ),
+                )
             })
         };
-        let value: f64 = get(cv)
-            .parse()
-            .map_err(|_| Error::format(path, format!("line {}: `value` = `{}` is not a number", r + 2, get(cv))))?;
+        let value: f64 = get(cv).parse().map_err(|_| {
+            Error::format(path, format!("line {}: `value` = `{}` is not a number", r + 2, crate::error::quote(get(cv))))
+        })?;
         if !value.is_finite() {
             return Err(Error::format(path, format!("line {}: `value` is not finite", r + 2)));
         }

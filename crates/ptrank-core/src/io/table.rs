@@ -18,7 +18,10 @@ pub fn read_numeric_csv(path: &Path) -> Result<Array2<f32>> {
         let rec = rec.map_err(|e| csv_error(path, e))?;
         for (c, field) in rec.iter().enumerate() {
             let v: f32 = field.parse().map_err(|_| {
-                Error::format(path, format!("line {}, column {}: `{field}` is not a number", r + 2, c + 1))
+                Error::format(
+                    path,
+                    format!("line {}, column {}: `{}` is not a number", r + 2, c + 1, crate::error::quote(field)),
+                )
             })?;
             if !v.is_finite() {
                 // A finite number too large for float32 is a range problem, not NaN/inf.

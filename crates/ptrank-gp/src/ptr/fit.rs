@@ -60,6 +60,14 @@ impl Default for AdviConfig {
     }
 }
 
+/// Most Monte Carlo draws per ADVI step (each costs a pass over every comparison; 1 is the
+/// default, more only lowers the gradient noise).
+pub const MAX_MC_SAMPLES: usize = 1000;
+
+/// Most Gauss–Hermite nodes (20 already reach 1e-12 on the expected log-sigmoid; the rule's
+/// Newton iterations lose accuracy far beyond this).
+pub const MAX_QUADRATURE_NODES: usize = 200;
+
 impl AdviConfig {
     /// Checks ranges.
     pub fn validate(&self) -> Result<()> {
@@ -70,11 +78,17 @@ impl AdviConfig {
         if self.max_iterations == 0 {
             return bad("max_iterations must be at least 1");
         }
-        if self.mc_samples == 0 {
-            return bad("mc_samples must be at least 1");
+        if self.mc_samples == 0 || self.mc_samples > MAX_MC_SAMPLES {
+            return Err(Error::InvalidConfig(format!(
+                "mc_samples = {} must be between 1 and {MAX_MC_SAMPLES}",
+                self.mc_samples
+            )));
         }
-        if self.quadrature_nodes < 2 {
-            return bad("quadrature_nodes must be at least 2");
+        if !(2..=MAX_QUADRATURE_NODES).contains(&self.quadrature_nodes) {
+            return Err(Error::InvalidConfig(format!(
+                "quadrature_nodes = {} must be between 2 and {MAX_QUADRATURE_NODES}",
+                self.quadrature_nodes
+            )));
         }
         if self.window == 0 {
             return bad("window must be at least 1");

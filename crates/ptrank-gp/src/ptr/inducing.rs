@@ -92,6 +92,10 @@ impl Default for InducingConfig {
     }
 }
 
+/// Most inducing points: an `M × M` covariance of 20 000 points is 3.2 GB, and every step
+/// factors it.
+pub const MAX_INDUCING_POINTS: usize = 20_000;
+
 impl InducingConfig {
     /// Checks ranges.
     pub fn validate(&self) -> Result<()> {
@@ -102,8 +106,19 @@ impl InducingConfig {
         if !(self.learning_rate > 0.0 && self.learning_rate.is_finite()) {
             return bad("learning_rate must be positive");
         }
-        if self.quadrature_nodes < 2 {
-            return bad("quadrature_nodes must be at least 2");
+        if !(2..=super::fit::MAX_QUADRATURE_NODES).contains(&self.quadrature_nodes) {
+            return Err(Error::InvalidConfig(format!(
+                "inducing-point GP-PTR: quadrature_nodes = {} must be between 2 and {}",
+                self.quadrature_nodes,
+                super::fit::MAX_QUADRATURE_NODES
+            )));
+        }
+        if self.points > MAX_INDUCING_POINTS {
+            return Err(Error::InvalidConfig(format!(
+                "inducing-point GP-PTR: points = {} is over {MAX_INDUCING_POINTS} (the M × M covariance alone would need {:.1} GiB)",
+                self.points,
+                (self.points as f64).powi(2) * 8.0 / f64::from(1u32 << 30)
+            )));
         }
         if self.tolerance.is_nan() || self.tolerance < 0.0 || self.jitter.is_nan() || self.jitter <= 0.0 {
             return bad("tolerance must be non-negative and jitter positive");
