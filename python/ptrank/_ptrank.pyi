@@ -68,7 +68,7 @@ def fit(
     learner: str = "gp-ptr",
     *,
     seed: int = 0,
-    config: Union[Mapping[str, Any], _Path, None] = None,
+    config: Union[Mapping[str, Any], _Path, None] = None,  # any Mapping, or a TOML file's path
     comparisons: Optional[_Array] = None,
     progress: bool = False,
     encoder: Optional[RewardModel] = None,

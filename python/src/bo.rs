@@ -86,7 +86,11 @@ impl PyBayesOptUcb {
 
     /// Posterior mean and standard deviation of the reward at ``poses`` ``[n, 3]``.
     fn posterior<'py>(&self, py: Python<'py>, poses: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyTuple>> {
-        let a = crate::arrays::as_array(poses)?.call_method1("astype", ("float64",))?;
+        let a = crate::arrays::as_array(poses)?;
+        if !matches!(numpy::PyArrayDescrMethods::kind(&numpy::PyUntypedArrayMethods::dtype(&a)), b'f' | b'i' | b'u') {
+            return Err(invalid("poses: expected real numbers, shape [n, 3]"));
+        }
+        let a = a.call_method1("astype", ("float64",))?;
         let a = a.cast::<numpy::PyArrayDyn<f64>>()?.readonly();
         let a = a.as_array();
         if a.ndim() != 2 || a.shape()[1] != 3 {

@@ -10,8 +10,15 @@ use toml::Value;
 
 use crate::errors::{invalid, to_py as py_error};
 
-/// A Python value as TOML. `key` names it in errors.
-pub fn to_toml(obj: &Bound<'_, PyAny>, key: &str) -> PyResult<Value> {
+/// Deepest nesting of a `config` value (TOML documents are a few levels deep; a list that holds
+/// itself would recurse forever).
+const MAX_DEPTH: usize = 32;
+
+/// A Python value as TOML, at `depth` levels of nesting. `key` names it in errors.
+fn nested_toml(obj: &Bound<'_, PyAny>, key: &str, depth: usize) -> PyResult<Value> {
+    if depth > MAX_DEPTH {
+        return Err(invalid(format!("config `{key}` is nested more than {MAX_DEPTH} levels deep")));
+    }
     if obj.is_none() {
         return Err(invalid(format!("config `{key}` is None: leave the key out to take its default")));
     }
@@ -30,26 +37,42 @@ pub fn to_toml(obj: &Bound<'_, PyAny>, key: &str) -> PyResult<Value> {
     if obj.is_instance_of::<PyString>() {
         return Ok(Value::String(obj.extract()?));
     }
-    if let Ok(d) = obj.cast::<PyDict>() {
-        return Ok(Value::Table(table(d, key)?));
+    if let Some(d) = as_dict(obj)? {
+        return Ok(Value::Table(nested_table(&d, key, depth + 1)?));
     }
     if obj.is_instance_of::<PyList>() || obj.is_instance_of::<PyTuple>() {
         let items: PyResult<Vec<Value>> =
-            obj.try_iter()?.enumerate().map(|(i, v)| to_toml(&v?, &format!("{key}[{i}]"))).collect();
+            obj.try_iter()?.enumerate().map(|(i, v)| nested_toml(&v?, &format!("{key}[{i}]"), depth + 1)).collect();
         return Ok(Value::Array(items?));
     }
     // NumPy scalars and 1-D arrays.
     if obj.hasattr("tolist")? {
         let plain = obj.call_method0("tolist")?;
         if !plain.is(obj) {
-            return to_toml(&plain, key);
+            return nested_toml(&plain, key, depth + 1);
         }
     }
     Err(invalid(format!("config `{key}`: a {} cannot be a setting", obj.get_type().name()?)))
 }
 
+/// `obj` as a dict when it is a mapping (a dict, or any `collections.abc.Mapping`).
+fn as_dict<'py>(obj: &Bound<'py, PyAny>) -> PyResult<Option<Bound<'py, PyDict>>> {
+    if let Ok(d) = obj.cast::<PyDict>() {
+        return Ok(Some(d.clone()));
+    }
+    if obj.cast::<pyo3::types::PyMapping>().is_ok() {
+        let d = obj.py().import("builtins")?.getattr("dict")?.call1((obj,))?;
+        return Ok(Some(d.cast_into::<PyDict>()?));
+    }
+    Ok(None)
+}
+
 /// A dict of settings as a TOML table; `key` is its section ("" at the top).
 pub fn table(d: &Bound<'_, PyDict>, key: &str) -> PyResult<toml::Table> {
+    nested_table(d, key, 0)
+}
+
+fn nested_table(d: &Bound<'_, PyDict>, key: &str, depth: usize) -> PyResult<toml::Table> {
     let mut out = toml::Table::new();
     for (k, v) in d.iter() {
         let name: String = k.extract().map_err(|_| {
@@ -59,7 +82,7 @@ pub fn table(d: &Bound<'_, PyDict>, key: &str) -> PyResult<toml::Table> {
             ))
         })?;
         let path = if key.is_empty() { name.clone() } else { format!("{key}.{name}") };
-        out.insert(name, to_toml(&v, &path)?);
+        out.insert(name, nested_toml(&v, &path, depth)?);
     }
     Ok(out)
 }
@@ -102,8 +125,8 @@ pub struct ConfigText {
 
 /// A `config` argument (a dict, or a path to a TOML file) as TOML text.
 pub fn config_text(obj: &Bound<'_, PyAny>) -> PyResult<ConfigText> {
-    if let Ok(d) = obj.cast::<PyDict>() {
-        let t = table(d, "")?;
+    if let Some(d) = as_dict(obj)? {
+        let t = table(&d, "")?;
         let text = toml::to_string(&t).map_err(|e| invalid(format!("config: cannot be written as TOML ({e})")))?;
         return Ok(ConfigText { text, path: None });
     }

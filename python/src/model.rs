@@ -231,11 +231,17 @@ impl Observer for Relay {
     }
 }
 
-fn write_stderr(py: Python<'_>, text: &str) {
-    if let Ok(err) = py.import("sys").and_then(|s| s.getattr("stderr")) {
-        let _ = err.call_method1("write", (text,));
-        let _ = err.call_method0("flush");
+/// Writes to `sys.stderr`. An error is returned, not dropped: a `sys.stderr` written in Python
+/// (Jupyter, pytest's capture) runs the SIGINT handler inside `write`, and its
+/// `KeyboardInterrupt` must reach the caller.
+fn write_stderr(py: Python<'_>, text: &str) -> PyResult<()> {
+    let err = py.import("sys")?.getattr("stderr")?;
+    if err.is_none() {
+        return Ok(()); // pythonw and some embedders have no stderr
     }
+    err.call_method1("write", (text,))?;
+    err.call_method0("flush")?;
+    Ok(())
 }
 
 /// Comparisons ``[P, 4]`` (``demo, t1, t2, g``) checked against `demos`.
@@ -361,41 +367,44 @@ pub fn fit(
     // Width of the progress line on screen (0: none), overwritten in place with `\r`.
     let mut shown = 0usize;
     let mut rx = rx;
+    // Asks the loop to stop, gives it a moment to do so, and leaves it otherwise (its result is
+    // dropped): for Ctrl-C, and for an exception raised while writing progress.
+    let abandon = |py: Python<'_>, err: PyErr, shown: usize| -> PyErr {
+        stop.store(true, Ordering::SeqCst);
+        let deadline = Instant::now() + Duration::from_millis(500);
+        while !worker.is_finished() && Instant::now() < deadline {
+            py.detach(|| std::thread::sleep(Duration::from_millis(10)));
+        }
+        if shown > 0 {
+            let _ = write_stderr(py, "\n");
+        }
+        err
+    };
     loop {
         // The receiver is not `Sync`: it travels into the GIL-free wait and back.
         let (received, back) = py.detach(move || (rx.recv_timeout(Duration::from_millis(100)), rx));
         rx = back;
-        match received {
+        let written = match received {
             Ok(Message::Progress(line)) => {
                 let width = line.chars().count();
-                write_stderr(py, &format!("\r{line}{}", " ".repeat(shown.saturating_sub(width))));
+                let r = write_stderr(py, &format!("\r{line}{}", " ".repeat(shown.saturating_sub(width))));
                 shown = width;
+                r
             }
             Ok(Message::Line(line)) => {
                 let clear = if shown > 0 { format!("\r{}\r", " ".repeat(shown)) } else { String::new() };
-                write_stderr(py, &format!("{clear}{line}\n"));
                 shown = 0;
+                write_stderr(py, &format!("{clear}{line}\n"))
             }
             Err(RecvTimeoutError::Disconnected) => break,
-            Err(RecvTimeoutError::Timeout) => {
-                if let Err(interrupt) = py.check_signals() {
-                    // Ask the loop to stop, give it a moment to do so, and leave it otherwise:
-                    // its result is dropped.
-                    stop.store(true, Ordering::SeqCst);
-                    let deadline = Instant::now() + Duration::from_millis(500);
-                    while !worker.is_finished() && Instant::now() < deadline {
-                        py.detach(|| std::thread::sleep(Duration::from_millis(10)));
-                    }
-                    if shown > 0 {
-                        write_stderr(py, "\n");
-                    }
-                    return Err(interrupt);
-                }
-            }
+            Err(RecvTimeoutError::Timeout) => py.check_signals(),
+        };
+        if let Err(e) = written {
+            return Err(abandon(py, e, shown));
         }
     }
     if shown > 0 {
-        write_stderr(py, "\n");
+        write_stderr(py, "\n")?;
     }
     let _ = worker.join();
     let result = done.lock().ok().and_then(|mut s| s.take());
@@ -412,7 +421,7 @@ pub fn fit(
     };
     if progress {
         for note in &fitted.notes {
-            write_stderr(py, &format!("{note}\n"));
+            write_stderr(py, &format!("{note}\n"))?;
         }
     }
     Ok(PyRewardModel {

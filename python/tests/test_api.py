@@ -279,3 +279,58 @@ def test_fit_and_predict_release_the_gil(demos_list: list) -> None:
     # Holding the GIL for the whole fit would leave this loop a handful of turns at most.
     assert spins > 10_000, spins
     assert result["model"].learner == "ml-ptr"
+
+
+def test_ctrl_c_while_progress_is_written_in_python(tmp_path: Path) -> None:
+    # A sys.stderr written in Python (Jupyter, pytest's capture) runs the SIGINT handler inside
+    # write(); the KeyboardInterrupt raised there must still stop the fit.
+    script = tmp_path / "progress_fit.py"
+    script.write_text(
+        textwrap.dedent(
+            """
+            import io, sys, time, numpy as np, ptrank
+
+            class Slow(io.StringIO):
+                # Most of the waiting happens in here, so the signal lands inside write().
+                def write(self, s):
+                    time.sleep(0.2)
+                    return super().write(s)
+
+            sys.stderr = Slow()
+            rng = np.random.default_rng(0)
+            demos = [np.cumsum(rng.normal(size=(400, 4)), 0).astype(np.float32) for _ in range(4)]
+            print("fitting", flush=True)
+            try:
+                ptrank.fit(demos, "ml-ptr", config={"states": {"epochs": 100000}}, progress=True)
+            except KeyboardInterrupt:
+                print("interrupted", flush=True)
+                sys.exit(7)
+            print("finished", flush=True)
+            """
+        )
+    )
+    import signal
+    import time
+
+    proc = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True)
+    assert proc.stdout is not None
+    assert proc.stdout.readline().strip() == "fitting"
+    time.sleep(1.5)
+    proc.send_signal(signal.SIGINT)
+    try:
+        out, _ = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    assert proc.returncode == 7 and "interrupted" in out
+
+
+def test_config_takes_any_mapping_and_refuses_self_nesting(demos_list: list) -> None:
+    import types
+
+    d = ptrank.Demonstrations(demos_list)
+    model = ptrank.fit(d, config=types.MappingProxyType({"advi": types.MappingProxyType({"max_iterations": 300})}))
+    assert model.config["advi"]["max_iterations"] == 300
+    loop: list = []
+    loop.append(loop)
+    with pytest.raises(ValueError, match="nested more than"):
+        ptrank.fit(d, config={"advi": {"x": loop}})

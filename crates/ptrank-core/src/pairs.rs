@@ -210,11 +210,12 @@ impl PairSampler {
                 )));
             }
         }
-        let frames = lengths.iter().try_fold(0usize, |acc, &t| acc.checked_add(t));
-        let total = match (self.count, frames) {
-            (Some(c), _) => Some(c),
-            (None, Some(f)) => f.checked_mul(10),
-            (None, None) => None,
+        let Some(frames) = lengths.iter().try_fold(0usize, |acc, &t| acc.checked_add(t)) else {
+            return Err(Error::InvalidData("the demonstrations' lengths sum past the largest integer".into()));
+        };
+        let total = match self.count {
+            Some(c) => Some(c),
+            None => frames.checked_mul(10),
         };
         let limit = max_comparisons();
         match total {
@@ -247,7 +248,8 @@ impl PairSampler {
                 let fb = quotas[b] - quotas[b].floor();
                 fb.total_cmp(&fa).then(a.cmp(&b))
             });
-            let missing = total - counts.iter().sum::<usize>();
+            // Floors never sum past the total; saturating in case rounding says otherwise.
+            let missing = total.saturating_sub(counts.iter().sum::<usize>());
             for &i in order.iter().take(missing) {
                 counts[i] += 1;
             }
@@ -338,6 +340,10 @@ mod tests {
         let b = s.sample_lengths(&[7, 12], &mut rng_from_seed(4)).unwrap();
         assert_eq!(a.as_slice(), &b[..]);
         assert!(s.sample_lengths(&[], &mut rng_from_seed(4)).is_err());
+        // Lengths whose sum overflows are refused, not wrapped into huge apportioned counts.
+        let s = PairSampler { count: Some(10), balanced: false, ..Default::default() };
+        let e = s.sample_lengths(&[usize::MAX / 2 + 1, usize::MAX / 2 + 1, 5], &mut rng_from_seed(4)).unwrap_err();
+        assert!(e.to_string().contains("sum past"), "{e}");
     }
 
     #[test]

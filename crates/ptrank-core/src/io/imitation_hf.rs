@@ -212,7 +212,10 @@ pub fn read_imitation_hf(dir: &Path) -> Result<Demonstrations> {
                     t = t.with_actions(a).map_err(|e| label(e.to_string()))?;
                 }
                 if let Some(r) = &rews {
-                    let (_, r) = row(r, i, "rews", false).map_err(label)?;
+                    let (inner, r) = row(r, i, "rews", false).map_err(label)?;
+                    if inner != [1] {
+                        return Err(label(format!("rews holds {inner:?} values per step; expected one")));
+                    }
                     t = t.with_rewards(r.column(0).mapv(f64::from)).map_err(|e| label(e.to_string()))?;
                 }
                 trajectories.push(t);
@@ -282,6 +285,12 @@ pub fn write_imitation_hf(dir: &Path, demos: &Demonstrations, terminal: &[bool],
             )));
         }
         obs.extend(t.obs().iter().copied());
+        if i > 0 && a.ncols() != act_dim {
+            return Err(Error::InvalidData(format!(
+                "demonstration {i} has actions of width {} but demonstration 0 has {act_dim}",
+                a.ncols()
+            )));
+        }
         act_dim = a.ncols();
         if discrete {
             acts.extend(a.rows().into_iter().map(|row| {
