@@ -226,38 +226,63 @@ def test_bayes_opt_ucb_finds_a_smooth_bump() -> None:
         ptrank.BayesOptUcb([1, 0, 0], [0, 1, 1])
 
 
-def test_ctrl_c_during_fit_raises_keyboard_interrupt(tmp_path: Path) -> None:
-    script = tmp_path / "long_fit.py"
-    script.write_text(
-        textwrap.dedent(
-            """
-            import sys, numpy as np, ptrank
-            rng = np.random.default_rng(0)
-            demos = [np.cumsum(rng.normal(size=(400, 4)), 0).astype(np.float32) for _ in range(4)]
-            print("fitting", flush=True)
-            try:
-                ptrank.fit(demos, "ml-ptr", config={"states": {"epochs": 100000}})
-            except KeyboardInterrupt:
-                print("interrupted", flush=True)
-                sys.exit(7)
-            print("finished", flush=True)
-            """
-        )
-    )
-    proc = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True)
-    assert proc.stdout is not None
-    assert proc.stdout.readline().strip() == "fitting"
+LONG_FIT = """
+import sys, numpy as np, ptrank
+{setup}
+rng = np.random.default_rng(0)
+demos = [np.cumsum(rng.normal(size=(400, 4)), 0).astype(np.float32) for _ in range(4)]
+print("fitting", flush=True)
+try:
+    ptrank.fit(demos, "ml-ptr", config={{"states": {{"epochs": 100000}}}}, progress={progress})
+except KeyboardInterrupt:
+    print("interrupted", flush=True)
+    sys.exit(7)
+print("finished", flush=True)
+"""
+
+
+def interrupted_fit(tmp_path: Path, setup: str = "", progress: bool = False) -> tuple[int, str]:
+    """Runs a long fit in a subprocess, sends one SIGINT after 1.5 s, returns (exit code, stdout)."""
     import signal
     import time
 
+    script = tmp_path / "long_fit.py"
+    script.write_text(LONG_FIT.format(setup=setup, progress=progress))
+    proc = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True)
+    assert proc.stdout is not None
+    assert proc.stdout.readline().strip() == "fitting"
     time.sleep(1.5)
     proc.send_signal(signal.SIGINT)
     try:
         out, _ = proc.communicate(timeout=60)
     finally:
         proc.kill()
-    assert proc.returncode == 7 and "interrupted" in out
+    return proc.returncode, out
 
+
+def test_ctrl_c_during_fit_raises_keyboard_interrupt(tmp_path: Path) -> None:
+    code, out = interrupted_fit(tmp_path)
+    assert code == 7 and "interrupted" in out
+
+
+def test_ctrl_c_while_progress_is_written_in_python(tmp_path: Path) -> None:
+    # A sys.stderr written in Python (Jupyter, pytest's capture) runs the SIGINT handler inside
+    # write(); the KeyboardInterrupt raised there must still stop the fit. Most of the waiting
+    # happens inside this write(), so the signal lands there.
+    setup = textwrap.dedent(
+        """
+        import io, time
+
+        class Slow(io.StringIO):
+            def write(self, s):
+                time.sleep(0.2)
+                return super().write(s)
+
+        sys.stderr = Slow()
+        """
+    )
+    code, out = interrupted_fit(tmp_path, setup=setup, progress=True)
+    assert code == 7 and "interrupted" in out
 
 def test_fit_and_predict_release_the_gil(demos_list: list) -> None:
     import threading
@@ -279,49 +304,6 @@ def test_fit_and_predict_release_the_gil(demos_list: list) -> None:
     # Holding the GIL for the whole fit would leave this loop a handful of turns at most.
     assert spins > 10_000, spins
     assert result["model"].learner == "ml-ptr"
-
-
-def test_ctrl_c_while_progress_is_written_in_python(tmp_path: Path) -> None:
-    # A sys.stderr written in Python (Jupyter, pytest's capture) runs the SIGINT handler inside
-    # write(); the KeyboardInterrupt raised there must still stop the fit.
-    script = tmp_path / "progress_fit.py"
-    script.write_text(
-        textwrap.dedent(
-            """
-            import io, sys, time, numpy as np, ptrank
-
-            class Slow(io.StringIO):
-                # Most of the waiting happens in here, so the signal lands inside write().
-                def write(self, s):
-                    time.sleep(0.2)
-                    return super().write(s)
-
-            sys.stderr = Slow()
-            rng = np.random.default_rng(0)
-            demos = [np.cumsum(rng.normal(size=(400, 4)), 0).astype(np.float32) for _ in range(4)]
-            print("fitting", flush=True)
-            try:
-                ptrank.fit(demos, "ml-ptr", config={"states": {"epochs": 100000}}, progress=True)
-            except KeyboardInterrupt:
-                print("interrupted", flush=True)
-                sys.exit(7)
-            print("finished", flush=True)
-            """
-        )
-    )
-    import signal
-    import time
-
-    proc = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True)
-    assert proc.stdout is not None
-    assert proc.stdout.readline().strip() == "fitting"
-    time.sleep(1.5)
-    proc.send_signal(signal.SIGINT)
-    try:
-        out, _ = proc.communicate(timeout=60)
-    finally:
-        proc.kill()
-    assert proc.returncode == 7 and "interrupted" in out
 
 
 def test_config_takes_any_mapping_and_refuses_self_nesting(demos_list: list) -> None:

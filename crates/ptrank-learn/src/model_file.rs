@@ -222,14 +222,9 @@ fn out_of_domain(name: &str, a: &ArrayD<f64>) -> Option<String> {
     None
 }
 
-/// FNV-1a, 64 bit: detects edited or truncated weights (not a cryptographic hash).
+/// `fnv1a64:<hex>` of the weights: detects edited or truncated files.
 fn fnv1a64(bytes: &[u8]) -> String {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for &b in bytes {
-        h ^= u64::from(b);
-        h = h.wrapping_mul(0x0100_0000_01b3);
-    }
-    format!("fnv1a64:{h:016x}")
+    format!("fnv1a64:{:016x}", ptrank_core::io::fnv1a64(bytes))
 }
 
 /// Writes a model folder atomically, with optional extra text files (e.g. the resolved

@@ -258,40 +258,15 @@ fn feature(depth: usize, dtype: &str) -> Value {
 /// transition; `terminal` holds one flag per demonstration. With `discrete`, `acts` holds int64
 /// indices (the argmax of each one-hot action row), as imitation stores a `Discrete` space's.
 pub fn write_imitation_hf(dir: &Path, demos: &Demonstrations, terminal: &[bool], discrete: bool) -> Result<()> {
-    let trajs = demos.trajectories();
-    if terminal.len() != trajs.len() {
-        return Err(Error::InvalidData(format!(
-            "{} terminal flags for {} demonstrations",
-            terminal.len(),
-            trajs.len()
-        )));
-    }
+    let pairs = super::npz::transitions(demos, terminal)?;
     let shape = demos.obs_shape().to_vec();
     let mut obs = Vec::new();
     let mut acts = Vec::new();
     let mut rews = Vec::new();
     let (mut frames, mut steps) = (Vec::new(), Vec::new());
-    let mut act_dim = 0;
-    for (i, t) in trajs.iter().enumerate() {
-        let n = t.len() - 1;
-        let (Some(a), Some(r)) = (t.actions(), t.rewards()) else {
-            return Err(Error::InvalidData(format!("demonstration {i} has no actions or no rewards")));
-        };
-        if a.nrows() != n || r.len() != n {
-            return Err(Error::InvalidData(format!(
-                "demonstration {i} needs one action and reward per transition ({n}), not {} and {}",
-                a.nrows(),
-                r.len()
-            )));
-        }
+    let act_dim = pairs.first().map_or(0, |(a, _)| a.ncols());
+    for (t, (a, r)) in demos.trajectories().iter().zip(&pairs) {
         obs.extend(t.obs().iter().copied());
-        if i > 0 && a.ncols() != act_dim {
-            return Err(Error::InvalidData(format!(
-                "demonstration {i} has actions of width {} but demonstration 0 has {act_dim}",
-                a.ncols()
-            )));
-        }
-        act_dim = a.ncols();
         if discrete {
             acts.extend(a.rows().into_iter().map(|row| {
                 row.iter().enumerate().fold(0usize, |best, (j, &v)| if v > row[best] { j } else { best }) as f32
@@ -301,7 +276,7 @@ pub fn write_imitation_hf(dir: &Path, demos: &Demonstrations, terminal: &[bool],
         }
         rews.extend(r.iter().map(|&v| v as f32));
         frames.push(t.len());
-        steps.push(n);
+        steps.push(t.len() - 1);
     }
     let obs_depth = 1 + shape.len();
     let obs_col = nested(obs, &frames, &shape);
@@ -360,12 +335,7 @@ pub fn write_imitation_hf(dir: &Path, demos: &Demonstrations, terminal: &[bool],
 
 /// A 16-hex-digit content hash (datasets' fingerprints have this form).
 fn fingerprint(bytes: &[u8]) -> String {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for &b in bytes {
-        h ^= u64::from(b);
-        h = h.wrapping_mul(0x0100_0000_01b3);
-    }
-    format!("{h:016x}")
+    format!("{:016x}", crate::io::fnv1a64(bytes))
 }
 
 #[cfg(test)]

@@ -107,6 +107,17 @@ fn read_folder(dir: &Path, options: &ReadOptions) -> Result<Demonstrations> {
     Demonstrations::new(trajectories).map_err(|e| e.in_file(dir))
 }
 
+/// FNV-1a, 64 bit: a fast content hash that detects edited or truncated files (not a
+/// cryptographic one).
+pub fn fnv1a64(bytes: &[u8]) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for &b in bytes {
+        h ^= u64::from(b);
+        h = h.wrapping_mul(0x0100_0000_01b3);
+    }
+    h
+}
+
 /// A hidden entry (`.ptrank`, macOS `._*` resource files, `.DS_Store`): never a demonstration or
 /// a frame.
 pub(crate) fn is_hidden(path: &Path) -> bool {

@@ -378,6 +378,47 @@ fn read_imitation(npz: &mut Npz, path: &Path, has: &dyn Fn(&str) -> bool) -> Res
     Demonstrations::new(trajs).map_err(|e| e.in_file(path))
 }
 
+/// Each demonstration's actions and rewards, one per transition, as imitation's layouts store
+/// them (both writers need every demonstration to have them, and one `terminal` flag each).
+pub(crate) fn transitions<'a>(
+    demos: &'a Demonstrations,
+    terminal: &[bool],
+) -> Result<Vec<(ndarray::ArrayView2<'a, f32>, ndarray::ArrayView1<'a, f64>)>> {
+    let trajs = demos.trajectories();
+    if terminal.len() != trajs.len() {
+        return Err(Error::InvalidData(format!(
+            "{} terminal flags for {} demonstrations",
+            terminal.len(),
+            trajs.len()
+        )));
+    }
+    let mut out: Vec<(ndarray::ArrayView2<'a, f32>, ndarray::ArrayView1<'a, f64>)> = Vec::with_capacity(trajs.len());
+    for (i, t) in trajs.iter().enumerate() {
+        let steps = t.len() - 1;
+        let (Some(a), Some(r)) = (t.actions(), t.rewards()) else {
+            return Err(Error::InvalidData(format!("demonstration {i} has no actions or no rewards")));
+        };
+        if a.nrows() != steps || r.len() != steps {
+            return Err(Error::InvalidData(format!(
+                "demonstration {i} needs one action and reward per transition ({steps}), not {} and {}",
+                a.nrows(),
+                r.len()
+            )));
+        }
+        if let Some((a0, _)) = out.first()
+            && a.ncols() != a0.ncols()
+        {
+            return Err(Error::InvalidData(format!(
+                "demonstration {i} has actions of width {} but demonstration 0 has {}",
+                a.ncols(),
+                a0.ncols()
+            )));
+        }
+        out.push((a, r));
+    }
+    Ok(out)
+}
+
 /// Writes `demos` in ptrank's `.npz` layout (compressed), atomically. Optional arrays are written
 /// when every demonstration has them with one row per frame (or, for rewards and actions, every
 /// demonstration with one row per transition).
@@ -437,27 +478,9 @@ pub fn write_npz(path: &Path, demos: &Demonstrations) -> Result<()> {
 pub fn write_imitation_npz(path: &Path, demos: &Demonstrations, terminal: &[bool], discrete: bool) -> Result<()> {
     use ndarray_npy::WriteNpyExt;
     let trajs = demos.trajectories();
-    if terminal.len() != trajs.len() {
-        return Err(Error::InvalidData(format!(
-            "{} terminal flags for {} demonstrations",
-            terminal.len(),
-            trajs.len()
-        )));
-    }
     let mut acts = Vec::new();
     let mut rews = Vec::new();
-    for (i, t) in trajs.iter().enumerate() {
-        let steps = t.len() - 1;
-        let (Some(a), Some(r)) = (t.actions(), t.rewards()) else {
-            return Err(Error::InvalidData(format!("demonstration {i} has no actions or no rewards")));
-        };
-        if a.nrows() != steps || r.len() != steps {
-            return Err(Error::InvalidData(format!(
-                "demonstration {i} needs one action and reward per transition ({steps}), not {} and {}",
-                a.nrows(),
-                r.len()
-            )));
-        }
+    for (a, r) in transitions(demos, terminal)? {
         acts.push(a);
         rews.extend(r.iter().map(|&v| v as f32));
     }
