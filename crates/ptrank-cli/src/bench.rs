@@ -20,6 +20,7 @@ use rand::{Rng, RngExt};
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
+pub mod bo;
 pub mod control;
 pub mod neural;
 pub mod report;
@@ -44,6 +45,8 @@ pub enum BenchCommand {
     Phantom(neural::PhantomBenchArgs),
     /// Env steps per second of the control tasks and PPO training steps per second.
     Control(control::ControlBenchArgs),
+    /// Seconds per BO-UCB scanning step (GP refit + acquisition over the lattice) at several n.
+    Bo(bo::BoBenchArgs),
 }
 
 /// Arguments of `bench gp-ptr`.
@@ -477,5 +480,6 @@ pub fn run(cmd: &BenchCommand) -> Result<()> {
         BenchCommand::MlPtr(a) => neural::run_ml_ptr(a),
         BenchCommand::Phantom(a) => neural::run_phantom(a),
         BenchCommand::Control(a) => control::run(a),
+        BenchCommand::Bo(a) => bo::run(a),
     }
 }

@@ -67,11 +67,18 @@ pub fn log_marginal_likelihood(
     let n = y.len();
     let mut c = Mat::<f64>::zeros(n, n);
     let mut dl = Mat::<f64>::zeros(n, n);
+    // The lower triangle one column at a time (vectorised), then mirrored.
     for j in 0..n {
-        for i in 0..n {
-            let (k, g) = kernel.eval_with_grad(dist[(i, j)]);
-            c[(i, j)] = k;
-            dl[(i, j)] = g;
+        kernel.eval_with_grad_many(
+            &dist.col_as_slice(j)[j..],
+            &mut c.col_as_slice_mut(j)[j..],
+            &mut dl.col_as_slice_mut(j)[j..],
+        );
+    }
+    for j in 0..n {
+        for i in j + 1..n {
+            c[(j, i)] = c[(i, j)];
+            dl[(j, i)] = dl[(i, j)];
         }
         c[(j, j)] += noise;
     }
@@ -223,7 +230,10 @@ impl ExactGp {
         }
         let n = self.x.nrows();
         let d = distances(self.x.view(), xs);
-        let kstar = Mat::from_fn(n, xs.nrows(), |i, j| self.kernel.eval(d[(i, j)]));
+        let mut kstar = Mat::<f64>::zeros(n, xs.nrows());
+        for j in 0..xs.nrows() {
+            self.kernel.eval_many(d.col_as_slice(j), kstar.col_as_slice_mut(j));
+        }
         let v = self.chol.solve_lower(&kstar);
         let prior = self.kernel.eval(0.0);
         let mean = (0..xs.nrows())

@@ -56,6 +56,68 @@ impl Kernel {
             }
         }
     }
+
+    /// [`Kernel::eval`] for many distances at once, into `k` (vectorised as
+    /// [`Kernel::eval_with_grad_many`] is).
+    ///
+    /// # Panics
+    /// If the slices differ in length.
+    pub fn eval_many(&self, r: &[f64], k: &mut [f64]) {
+        let n = r.len();
+        assert!(k.len() == n, "eval_many: slices of different lengths");
+        let k = &mut k[..n];
+        let var = self.log_variance.exp();
+        let inv_l = self.lengthscale().recip();
+        match self.kind {
+            KernelKind::Matern32 => {
+                let c = 3f64.sqrt() * inv_l;
+                for i in 0..n {
+                    let a = c * r[i];
+                    k[i] = var * (1.0 + a) * crate::fastmath::exp_nonpositive(-a);
+                }
+            }
+            KernelKind::Rbf => {
+                for i in 0..n {
+                    let s = r[i] * inv_l;
+                    k[i] = var * crate::fastmath::exp_nonpositive(-0.5 * s * s);
+                }
+            }
+        }
+    }
+
+    /// [`Kernel::eval_with_grad`] for many distances at once, into `k` and `dk`: one loop the
+    /// compiler vectorises (the branch-free `exp` of `fastmath`, the amplitude and length scale
+    /// exponentiated once instead of per entry). Agrees with the scalar version to ~1e-15.
+    ///
+    /// # Panics
+    /// If the slices differ in length.
+    pub fn eval_with_grad_many(&self, r: &[f64], k: &mut [f64], dk: &mut [f64]) {
+        let n = r.len();
+        assert!(k.len() == n && dk.len() == n, "eval_with_grad_many: slices of different lengths");
+        let (k, dk) = (&mut k[..n], &mut dk[..n]);
+        let var = self.log_variance.exp();
+        let inv_l = self.lengthscale().recip();
+        match self.kind {
+            KernelKind::Matern32 => {
+                let c = 3f64.sqrt() * inv_l;
+                for i in 0..n {
+                    let a = c * r[i];
+                    let e = crate::fastmath::exp_nonpositive(-a);
+                    k[i] = var * (1.0 + a) * e;
+                    dk[i] = var * a * a * e;
+                }
+            }
+            KernelKind::Rbf => {
+                for i in 0..n {
+                    let s = r[i] * inv_l;
+                    let q = s * s;
+                    let v = var * crate::fastmath::exp_nonpositive(-0.5 * q);
+                    k[i] = v;
+                    dk[i] = v * q;
+                }
+            }
+        }
+    }
 }
 
 #[cfg(test)]
@@ -72,6 +134,33 @@ mod tests {
                 let down = Kernel { log_lengthscale: 0.2 - h, ..k }.eval(r);
                 let (_, g) = k.eval_with_grad(r);
                 assert!((g - (up - down) / (2.0 * h)).abs() < 1e-8, "{kind:?} r={r}");
+            }
+        }
+    }
+
+    #[test]
+    fn batch_agrees_with_the_scalar_version() {
+        let r: Vec<f64> = (0..4000).map(|i| (i as f64 * 0.013).powi(2)).collect();
+        for kind in [KernelKind::Matern32, KernelKind::Rbf] {
+            for (ll, lv) in [(0.2, 0.3), (-4.0, 0.0), (3.0, -1.0)] {
+                let kern = Kernel { kind, log_lengthscale: ll, log_variance: lv };
+                let (mut k, mut dk) = (vec![0.0; r.len()], vec![0.0; r.len()]);
+                kern.eval_with_grad_many(&r, &mut k, &mut dk);
+                let mut k_only = vec![0.0; r.len()];
+                kern.eval_many(&r, &mut k_only);
+                assert_eq!(k_only, k);
+                for i in 0..r.len() {
+                    let (want, dwant) = kern.eval_with_grad(r[i]);
+                    // The exponent is rounded differently (√3/l·r against √3·r/l): an error of
+                    // one ulp in an exponent x is x ulps in e^−x.
+                    let x = match kind {
+                        KernelKind::Matern32 => 3f64.sqrt() * r[i] / kern.lengthscale(),
+                        KernelKind::Rbf => 0.5 * (r[i] / kern.lengthscale()).powi(2),
+                    };
+                    let tol = |v: f64| 1e-15 * (4.0 + x) * v.abs() + 1e-300;
+                    assert!((k[i] - want).abs() <= tol(want), "{kind:?} r={}: {} vs {want}", r[i], k[i]);
+                    assert!((dk[i] - dwant).abs() <= tol(dwant), "{kind:?} r={}: {} vs {dwant}", r[i], dk[i]);
+                }
             }
         }
     }

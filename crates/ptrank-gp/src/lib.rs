@@ -29,6 +29,7 @@
 
 pub mod error;
 pub mod exact;
+mod fastmath;
 pub mod kernel;
 pub mod linalg;
 pub mod optim;

@@ -78,6 +78,117 @@ impl Cholesky {
     }
 }
 
+/// A Cholesky factorisation that reuses its buffers: for the `N × N` factorisation and inverse of
+/// every ADVI iteration, where allocating, zeroing and faulting in fresh matrices each step
+/// (faer's owned [`Cholesky`] path) cost about a third of a dense GP-PTR fit at N = 100. Same
+/// jitter-and-retry rule and the same faer kernels as [`Cholesky`], so the same numbers.
+pub struct CholeskyWork {
+    /// The lower factor (its upper triangle is scratch).
+    l: Mat<f64>,
+    /// The inverse, once [`CholeskyWork::inverse`] has run.
+    inv: Mat<f64>,
+    scratch: faer::dyn_stack::MemBuffer,
+    /// Jitter that was added to the diagonal by the last factorisation.
+    pub jitter: f64,
+}
+
+impl CholeskyWork {
+    /// Buffers for `n × n` matrices.
+    pub fn new(n: usize) -> Self {
+        use faer::linalg::cholesky::llt::{factor, inverse};
+        let req = factor::cholesky_in_place_scratch::<f64>(n, faer::Par::Seq, Default::default())
+            .or(inverse::inverse_scratch::<f64>(n, faer::Par::Seq));
+        Self { l: Mat::zeros(n, n), inv: Mat::zeros(n, n), scratch: faer::dyn_stack::MemBuffer::new(req), jitter: 0.0 }
+    }
+
+    /// Factorises `a` (its lower triangle), as [`Cholesky::new`] does.
+    pub fn factor(&mut self, a: &Mat<f64>, matrix: &'static str) -> Result<()> {
+        let n = a.nrows();
+        assert!(
+            a.ncols() == n && self.l.nrows() == n,
+            "CholeskyWork::factor: a {}×{} matrix for {} buffers",
+            n,
+            a.ncols(),
+            self.l.nrows()
+        );
+        self.jitter = 0.0;
+        if self.try_factor(a, 0.0).is_ok() {
+            return Ok(());
+        }
+        let scale = (0..n).map(|i| a[(i, i)].abs()).sum::<f64>() / n.max(1) as f64;
+        let scale = if scale > 0.0 && scale.is_finite() { scale } else { 1.0 };
+        let mut jitter = 1e-10 * scale;
+        let mut pivot = 0;
+        while jitter <= 1e-4 * scale * 1.000001 {
+            match self.try_factor(a, jitter) {
+                Ok(()) => {
+                    self.jitter = jitter;
+                    return Ok(());
+                }
+                Err(index) => pivot = index,
+            }
+            jitter *= 10.0;
+        }
+        Err(Error::NotPositiveDefinite { matrix, pivot, jitter: jitter / 10.0 })
+    }
+
+    fn try_factor(&mut self, a: &Mat<f64>, jitter: f64) -> std::result::Result<(), usize> {
+        use faer::linalg::cholesky::llt::factor::{LltError, cholesky_in_place};
+        self.l.copy_from_triangular_lower(a);
+        for i in 0..a.nrows() {
+            self.l[(i, i)] += jitter;
+        }
+        let stack = faer::dyn_stack::MemStack::new(&mut self.scratch);
+        match cholesky_in_place(self.l.as_mut(), Default::default(), faer::Par::Seq, stack, Default::default()) {
+            Ok(_) => {
+                // The factorisation leaves scratch above the diagonal; clear it, as faer's
+                // owned `Llt` does, so that `l` is exactly L.
+                let n = self.l.nrows();
+                for j in 1..n {
+                    self.l.col_as_slice_mut(j)[..j].fill(0.0);
+                }
+                Ok(())
+            }
+            Err(LltError::NonPositivePivot { index }) => Err(index),
+        }
+    }
+
+    /// `log |A + jitter·I|` of the last factorisation.
+    pub fn log_det(&self) -> f64 {
+        2.0 * (0..self.l.nrows()).map(|i| self.l[(i, i)].ln()).sum::<f64>()
+    }
+
+    /// `A⁻¹ b`.
+    pub fn solve_vec(&self, b: &[f64]) -> Vec<f64> {
+        let mut m = Mat::from_fn(b.len(), 1, |i, _| b[i]);
+        let l = self.l.as_ref();
+        faer::linalg::triangular_solve::solve_lower_triangular_in_place(l, m.as_mut(), faer::Par::Seq);
+        faer::linalg::triangular_solve::solve_upper_triangular_in_place(l.transpose(), m.as_mut(), faer::Par::Seq);
+        (0..b.len()).map(|i| m[(i, 0)]).collect()
+    }
+
+    /// `A⁻¹` (both triangles) of the last factorisation, into the reused buffer.
+    pub fn inverse(&mut self) -> &Mat<f64> {
+        let n = self.l.nrows();
+        let stack = faer::dyn_stack::MemStack::new(&mut self.scratch);
+        // Only the lower triangle of `l` is the factor.
+        let l = self.l.as_ref();
+        faer::linalg::cholesky::llt::inverse::inverse(self.inv.as_mut(), l, faer::Par::Seq, stack);
+        for j in 0..n {
+            for i in j + 1..n {
+                self.inv[(j, i)] = self.inv[(i, j)];
+            }
+        }
+        &self.inv
+    }
+}
+
+impl std::fmt::Debug for CholeskyWork {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("CholeskyWork").field("n", &self.l.nrows()).field("jitter", &self.jitter).finish()
+    }
+}
+
 /// Copies an ndarray matrix into faer.
 pub fn to_faer(a: ArrayView2<'_, f64>) -> Mat<f64> {
     Mat::from_fn(a.nrows(), a.ncols(), |i, j| a[[i, j]])

@@ -220,9 +220,33 @@ impl BayesOptUcb {
         Ok(pose)
     }
 
+    /// A policy that has already observed `history` (in order), with the GP fitted once to all
+    /// of it — a scan resumed from its log, without refitting after every entry. Asks continue
+    /// from `seed`'s stream as if the policy were new.
+    pub fn resume(config: BayesOptConfig, seed: u64, history: &[(Pose, f64)]) -> Result<Self> {
+        let mut bo = Self::new(config, seed)?;
+        for &(pose, reward) in history {
+            bo.check_observation(pose, reward)?;
+            bo.observations.push((pose, reward));
+        }
+        if !bo.observations.is_empty() {
+            let (x, y) = bo.training_data();
+            bo.gp = Some(bo.config.gp.fit(x.view(), y.view())?);
+        }
+        Ok(bo)
+    }
+
     /// Records that `pose` (need not be the asked one — e.g. where the robot actually got to)
     /// gave `reward`, and refits the GP on every observation.
     pub fn tell(&mut self, pose: Pose, reward: f64) -> Result<()> {
+        self.check_observation(pose, reward)?;
+        self.observations.push((pose, reward));
+        let (x, y) = self.training_data();
+        self.gp = Some(self.config.gp.fit(x.view(), y.view())?);
+        Ok(())
+    }
+
+    fn check_observation(&self, pose: Pose, reward: f64) -> Result<()> {
         if pose.iter().any(|v| !v.is_finite()) {
             return Err(Error::InvalidData(format!("told pose {pose:?} is not finite")));
         }
@@ -240,9 +264,6 @@ impl BayesOptUcb {
                 )));
             }
         }
-        self.observations.push((pose, reward));
-        let (x, y) = self.training_data();
-        self.gp = Some(self.config.gp.fit(x.view(), y.view())?);
         Ok(())
     }
 

@@ -143,3 +143,28 @@ fn invalid_configs_are_refused() {
         assert!(BayesOptUcb::new(cfg, 0).is_err());
     }
 }
+
+#[test]
+fn resume_equals_telling_one_by_one() {
+    let f = bump([0.02, 0.03, 0.01], 0.008, 1.0);
+    let mut rng = rng_from_seed(5);
+    let cfg = BayesOptConfig::default();
+    let history: Vec<(Pose, f64)> = (0..30)
+        .map(|_| {
+            let p: Pose = std::array::from_fn(|d| cfg.lower[d] + rng.random::<f64>() * (cfg.upper[d] - cfg.lower[d]));
+            (p, f(p))
+        })
+        .collect();
+    let mut told = BayesOptUcb::new(cfg.clone(), 9).unwrap();
+    for &(p, r) in &history {
+        told.tell(p, r).unwrap();
+    }
+    let mut resumed = BayesOptUcb::resume(cfg.clone(), 9, &history).unwrap();
+    assert_eq!(resumed.history(), told.history());
+    assert_eq!(resumed.gp().unwrap().kernel(), told.gp().unwrap().kernel());
+    assert_eq!(resumed.ask().unwrap(), told.ask().unwrap());
+    // Bad entries are refused as `tell` refuses them.
+    let bad = [([0.02, 0.03, 0.5], 1.0)];
+    let err = BayesOptUcb::resume(cfg, 9, &bad).unwrap_err().to_string();
+    assert!(err.contains("outside the search box"), "{err}");
+}

@@ -52,7 +52,7 @@ impl Default for AdviConfig {
             learning_rate: 0.05,
             max_iterations: 10_000,
             mc_samples: 1,
-            quadrature_nodes: 20,
+            quadrature_nodes: crate::quadrature::DEFAULT_QUADRATURE_NODES,
             trace_probes: 8,
             window: 100,
             tolerance: 1e-4,

@@ -84,7 +84,7 @@ impl Default for InducingConfig {
             kmeans_iterations: 10,
             learning_rate: 0.02,
             max_iterations: 5000,
-            quadrature_nodes: 20,
+            quadrature_nodes: crate::quadrature::DEFAULT_QUADRATURE_NODES,
             window: 100,
             tolerance: 1e-4,
             jitter: 1e-6,
@@ -281,6 +281,9 @@ impl<'a> InducingElbo<'a> {
         let mut gm_col = vec![0.0; b];
         let mut gv_col = vec![0.0; b];
         let mut g_sigma = Vec::with_capacity(if grad { 2 * b } else { 0 });
+        // Means and variances of f_j − f_i + ε_j − ε_i for the comparisons that are not ties,
+        // integrated in one vectorised batch.
+        let (mut q_mean, mut q_var, mut cols) = (Vec::with_capacity(b), Vec::with_capacity(b), Vec::with_capacity(b));
         for (c, &q) in batch.iter().enumerate() {
             let pr = &self.problem.pairs[q];
             if pr.first == pr.second {
@@ -293,14 +296,21 @@ impl<'a> InducingElbo<'a> {
                 b2 += db[(r, c)] * db[(r, c)];
                 mu += da[(r, c)] * mean[r];
             }
-            let var = (prior_var[c] - a2).max(0.0) + b2 + sigma2[pr.first] + sigma2[pr.second];
-            let (v, gm, gv) = self.quadrature.expected_log_sigmoid(pr.sign() * mu, var);
-            value += scale * v;
-            if grad {
-                gm_col[c] = scale * gm * pr.sign();
-                gv_col[c] = scale * gv;
-                g_sigma.push((pr.first, scale * gv));
-                g_sigma.push((pr.second, scale * gv));
+            q_mean.push(pr.sign() * mu);
+            q_var.push((prior_var[c] - a2).max(0.0) + b2 + sigma2[pr.first] + sigma2[pr.second]);
+            cols.push(c);
+        }
+        let k = q_mean.len();
+        let (mut v, mut gm, mut gv) = (vec![0.0; k], vec![0.0; k], vec![0.0; k]);
+        self.quadrature.expected_log_sigmoid_batch(&q_mean, &q_var, &mut v, &mut gm, &mut gv);
+        value += scale * v.iter().sum::<f64>();
+        if grad {
+            for (j, &c) in cols.iter().enumerate() {
+                let pr = &self.problem.pairs[batch[c]];
+                gm_col[c] = scale * gm[j] * pr.sign();
+                gv_col[c] = scale * gv[j];
+                g_sigma.push((pr.first, scale * gv[j]));
+                g_sigma.push((pr.second, scale * gv[j]));
             }
         }
         if !grad {

@@ -28,6 +28,8 @@
 //! term that would need a dense product, `tr(C⁻¹SC⁻¹K')` in the gradient of `log l`, is
 //! estimated with Hutchinson probes above `N = 2P` ([`AdviConfig::trace_probes`](super::AdviConfig)).
 
+use std::cell::RefCell;
+
 use faer::Mat;
 use ndarray::{Array1, Array2, ArrayView2};
 use ptrank_core::RowComparison;
@@ -36,9 +38,9 @@ use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
 use crate::kernel::{Kernel, KernelKind};
-use crate::linalg::{Cholesky, distances};
+use crate::linalg::{CholeskyWork, distances};
 use crate::prior::Prior;
-use crate::quadrature::{GaussHermite, log_sigmoid, sigmoid};
+use crate::quadrature::{GaussHermite, log_sigmoid};
 use crate::{Error, Result};
 
 const LN_2PI: f64 = 1.837_877_066_409_345_5;
@@ -217,12 +219,23 @@ pub struct PtrElbo<'a> {
     pub(crate) problem: &'a PtrProblem,
     pub(crate) priors: PtrPriors,
     pub(crate) quadrature: GaussHermite,
+    /// The `N × N` buffers of [`PtrElbo::prior_term`], allocated on first use and kept.
+    work: RefCell<Option<PriorWork>>,
+}
+
+/// Buffers reused by every [`PtrElbo::prior_term`] call: the covariance, its length-scale
+/// derivative, and the factorisation and inverse.
+#[derive(Debug)]
+struct PriorWork {
+    c: Mat<f64>,
+    dk: Mat<f64>,
+    chol: CholeskyWork,
 }
 
 impl<'a> PtrElbo<'a> {
     /// An ELBO with `nodes`-point Gauss–Hermite quadrature for the likelihood.
     pub fn new(problem: &'a PtrProblem, priors: PtrPriors, nodes: usize) -> Self {
-        Self { problem, priors, quadrature: GaussHermite::new(nodes) }
+        Self { problem, priors, quadrature: GaussHermite::new(nodes), work: RefCell::new(None) }
     }
 
     /// `E_{q(r)}[log N(r; 0, K_l + diag(e^{u_s}))]` with `q(r) = N(μ, diag(s2))` (`s2 = None`
@@ -238,15 +251,25 @@ impl<'a> PtrElbo<'a> {
         let n = self.problem.n();
         let kernel = Kernel { kind: self.priors.kernel, log_lengthscale: ul, log_variance: 0.0 };
         let dist = &self.problem.dist;
-        let mut c = Mat::<f64>::zeros(n, n);
-        let mut dk = Mat::<f64>::zeros(n, n);
+        let mut work = self.work.borrow_mut();
+        let PriorWork { c, dk, chol } = work.get_or_insert_with(|| PriorWork {
+            c: Mat::zeros(n, n),
+            dk: Mat::zeros(n, n),
+            chol: CholeskyWork::new(n),
+        });
+        // The lower triangle column by column (contiguous in faer's column-major storage), in one
+        // vectorised pass each, then mirrored.
         for j in 0..n {
-            for i in j..n {
-                let (k, g) = kernel.eval_with_grad(dist[(i, j)]);
-                c[(i, j)] = k;
-                c[(j, i)] = k;
-                dk[(i, j)] = g;
-                dk[(j, i)] = g;
+            kernel.eval_with_grad_many(
+                &dist.col_as_slice(j)[j..],
+                &mut c.col_as_slice_mut(j)[j..],
+                &mut dk.col_as_slice_mut(j)[j..],
+            );
+        }
+        for j in 0..n {
+            for i in j + 1..n {
+                c[(j, i)] = c[(i, j)];
+                dk[(j, i)] = dk[(i, j)];
             }
         }
         let noise: Vec<f64> = us.iter().map(|u| u.exp()).collect();
@@ -256,19 +279,21 @@ impl<'a> PtrElbo<'a> {
         if !noise.iter().all(|v| v.is_finite()) || !ul.is_finite() {
             return Err(Error::Diverged("a hyperparameter draw is not finite".into()));
         }
-        let chol = Cholesky::new(&c, "the PTR prior covariance K + Σ")?;
-        let cinv = chol.inverse();
+        chol.factor(c, "the PTR prior covariance K + Σ")?;
         let a = chol.solve_vec(mu);
         let quad: f64 = mu.iter().zip(&a).map(|(m, a)| m * a).sum();
         let mut value = -0.5 * quad - 0.5 * chol.log_det() - 0.5 * n as f64 * LN_2PI;
+        let cinv = chol.inverse();
+        let dk = &*dk;
         let d_mu: Vec<f64> = a.iter().map(|v| -v).collect();
         let mut d_s2 = vec![0.0; n];
         // G = ∂value/∂C = ½(a aᵀ + C⁻¹ S C⁻¹ − C⁻¹).
         let mut d_ul = 0.0;
         for j in 0..n {
+            let (cinv_j, dk_j) = (cinv.col_as_slice(j), dk.col_as_slice(j));
             let mut col = 0.0;
             for i in 0..n {
-                col += (0.5 * a[i] * a[j] - 0.5 * cinv[(i, j)]) * dk[(i, j)];
+                col += (0.5 * a[i] * a[j] - 0.5 * cinv_j[i]) * dk_j[i];
             }
             d_ul += col;
         }
@@ -277,10 +302,10 @@ impl<'a> PtrElbo<'a> {
             value -= 0.5 * (0..n).map(|i| s2[i] * cinv[(i, i)]).sum::<f64>();
             for i in 0..n {
                 d_s2[i] = -0.5 * cinv[(i, i)];
-                // diag(C⁻¹ S C⁻¹).
-                p_diag[i] = (0..n).map(|k| cinv[(i, k)] * cinv[(i, k)] * s2[k]).sum();
+                // diag(C⁻¹ S C⁻¹), down column i (C⁻¹ is symmetric; columns are contiguous).
+                p_diag[i] = cinv.col_as_slice(i).iter().zip(s2).map(|(c, s)| c * c * s).sum();
             }
-            d_ul += 0.5 * trace_cinv_s_cinv_dk(&cinv, &dk, s2, probes);
+            d_ul += 0.5 * trace_cinv_s_cinv_dk(cinv, dk, s2, probes);
         }
         let d_us: Vec<f64> = (0..n).map(|i| 0.5 * (a[i] * a[i] + p_diag[i] - cinv[(i, i)]) * noise[i]).collect();
         Ok(PriorTerm { value, d_mu, d_s2, d_ul, d_us })
@@ -299,36 +324,53 @@ impl<'a> PtrElbo<'a> {
         (value, gl, g)
     }
 
-    /// Expected log likelihood under `q(r) = N(μ, diag(s2))`, with gradients in μ and s2.
+    /// Expected log likelihood under `q(r) = N(μ, diag(s2))`, with gradients in μ and s2: the
+    /// means and variances of every comparison's `r_t2 − r_t1` gathered, integrated in one
+    /// vectorised batch ([`GaussHermite::expected_log_sigmoid_batch`]), and scattered back.
     pub(crate) fn expected_likelihood(&self, mu: &[f64], s2: &[f64]) -> (f64, Vec<f64>, Vec<f64>) {
         let n = mu.len();
         let (mut value, mut d_mu, mut d_s2) = (0.0, vec![0.0; n], vec![0.0; n]);
-        for p in &self.problem.pairs {
+        let pairs = &self.problem.pairs;
+        let mut mean = Vec::with_capacity(pairs.len());
+        let mut var = Vec::with_capacity(pairs.len());
+        for p in pairs {
             if p.first == p.second {
                 value += log_sigmoid(0.0);
-                continue;
+            } else {
+                mean.push(p.sign() * (mu[p.second] - mu[p.first]));
+                var.push(s2[p.first] + s2[p.second]);
             }
-            let m = p.sign() * (mu[p.second] - mu[p.first]);
-            let (v, gm, gv) = self.quadrature.expected_log_sigmoid(m, s2[p.first] + s2[p.second]);
-            value += v;
-            d_mu[p.second] += p.sign() * gm;
-            d_mu[p.first] -= p.sign() * gm;
-            d_s2[p.first] += gv;
-            d_s2[p.second] += gv;
+        }
+        let k = mean.len();
+        let (mut v, mut gm, mut gv) = (vec![0.0; k], vec![0.0; k], vec![0.0; k]);
+        self.quadrature.expected_log_sigmoid_batch(&mean, &var, &mut v, &mut gm, &mut gv);
+        value += v.iter().sum::<f64>();
+        for (c, p) in pairs.iter().filter(|p| p.first != p.second).enumerate() {
+            d_mu[p.second] += p.sign() * gm[c];
+            d_mu[p.first] -= p.sign() * gm[c];
+            d_s2[p.first] += gv[c];
+            d_s2[p.second] += gv[c];
         }
         (value, d_mu, d_s2)
     }
 
-    /// Log likelihood at a point `r`, with gradient.
+    /// Log likelihood at a point `r`, with gradient (the logits gathered, `log σ` and `σ`
+    /// evaluated in one vectorisable loop, the gradient scattered back).
     pub(crate) fn likelihood_at(&self, r: &[f64]) -> (f64, Vec<f64>) {
-        let mut value = 0.0;
+        let pairs = &self.problem.pairs;
         let mut grad = vec![0.0; r.len()];
-        for p in &self.problem.pairs {
-            let d = p.sign() * (r[p.second] - r[p.first]);
-            value += log_sigmoid(d);
-            let g = p.sign() * sigmoid(-d);
-            grad[p.second] += g;
-            grad[p.first] -= g;
+        let mut d: Vec<f64> = pairs.iter().map(|p| p.sign() * (r[p.second] - r[p.first])).collect();
+        let mut logs = vec![0.0; d.len()];
+        for (v, l) in d.iter_mut().zip(logs.iter_mut()) {
+            // log σ(d) and σ(−d) from one exponential.
+            let e = crate::fastmath::exp_nonpositive(-v.abs());
+            *l = crate::fastmath::log_sigmoid_from(*v, e);
+            *v = if *v >= 0.0 { e } else { 1.0 } / (1.0 + e);
+        }
+        let value = logs.iter().sum::<f64>();
+        for (p, g) in pairs.iter().zip(&d) {
+            grad[p.second] += p.sign() * g;
+            grad[p.first] -= p.sign() * g;
         }
         (value, grad)
     }

@@ -257,3 +257,62 @@ fn dense_elbo_equals_a_brute_force_monte_carlo_estimate() {
     assert!((a - b).abs() < tol, "ELBO estimator {a} ± {sa} vs brute-force Monte Carlo {b} ± {sb}");
     assert!(tol < 0.01 * b.abs(), "the check is too loose to mean anything: ± {tol} on {b}");
 }
+
+/// ELBO values and gradients of the three families on fixed inputs, concatenated: mean-field
+/// (with trace probes), full-rank, inducing points.
+fn elbo_fingerprint() -> Vec<f64> {
+    let problem = small_problem(80, 11);
+    let n = problem.n();
+    let elbo = PtrElbo::new(&problem, PtrPriors::default(), 20);
+    let mut rng = rng_from_seed(12);
+    let mut out = Vec::new();
+    // Mean field: rewards spread over ±3 so that comparisons reach the sigmoid's tails.
+    let lay = MeanFieldLayout { n };
+    let mut p: Vec<f64> = (0..lay.len()).map(|_| rng.random_range(-0.6..0.6)).collect();
+    for i in lay.mu() {
+        p[i] *= 5.0;
+    }
+    let eps = elbo.draw_eps(Family::MeanField, 2, 8, &mut rng);
+    let (v, g) = elbo.mean_field(&p, &eps).unwrap();
+    out.push(v);
+    out.extend(g);
+    // Full rank on a smaller problem (its parameters grow as N²).
+    let small = small_problem(20, 13);
+    let small_elbo = PtrElbo::new(&small, PtrPriors::default(), 20);
+    let lay = FullRankLayout { n: small.n() };
+    let p: Vec<f64> = (0..lay.len()).map(|i| ((i as f64) * 0.37).sin() * 0.3).collect();
+    let eps = small_elbo.draw_eps(Family::FullRank, 2, 0, &mut rng);
+    let (v, g) = small_elbo.full_rank(&p, &eps).unwrap();
+    out.push(v);
+    out.extend(g);
+    let z = kmeans_inducing(problem.x.view(), 12, 3, &mut rng);
+    let ind = InducingElbo::new(&problem, PtrPriors::default(), z, 20, 1e-6);
+    let p: Vec<f64> = (0..ind.len()).map(|i| ((i as f64) * 0.61).sin() * 0.8).collect();
+    let d = ind.draw(100, &mut rng);
+    let (v, g) = ind.eval(&p, &d).unwrap();
+    out.push(v);
+    out.extend(g);
+    out
+}
+
+/// The vectorised likelihood and kernel must not move the ELBO or its gradient by more than
+/// 1e-8 relative from the scalar libm implementation of commit 33e98a8, whose numbers are in the
+/// fixture (`PTRANK_WRITE_ELBO_FINGERPRINT=FILE` writes this build's instead).
+#[test]
+fn elbo_and_gradient_match_the_scalar_implementation() {
+    let got = elbo_fingerprint();
+    if let Ok(path) = std::env::var("PTRANK_WRITE_ELBO_FINGERPRINT") {
+        let text: Vec<String> = got.iter().map(|v| format!("{v:e}")).collect();
+        std::fs::write(path, text.join("\n") + "\n").unwrap();
+        return;
+    }
+    let want: Vec<f64> =
+        include_str!("../../tests/fixtures/elbo-fingerprint-33e98a8.txt").lines().map(|l| l.parse().unwrap()).collect();
+    assert_eq!(got.len(), want.len());
+    // Relative to the size of each block's gradient, so that components near zero are judged
+    // against the gradient's scale rather than against themselves.
+    let scale = want.iter().fold(0.0f64, |a, b| a.max(b.abs()));
+    for (i, (g, w)) in got.iter().zip(&want).enumerate() {
+        assert!((g - w).abs() <= 1e-8 * w.abs().max(1e-3 * scale), "entry {i}: {g:e} vs {w:e}");
+    }
+}
