@@ -43,7 +43,7 @@ def reward(pose):
 
 
 def lattice(grid):
-    axes = [np.linspace(LOWER[d], UPPER[d], grid[d]) if grid[d] > 1 else np.array([0.5 * (LOWER[d] + UPPER[d]))])
+    axes = [np.linspace(LOWER[d], UPPER[d], grid[d]) if grid[d] > 1 else np.array([0.5 * (LOWER[d] + UPPER[d])])
             for d in range(3)]
     gx, gy, gz = np.meshgrid(*axes, indexing="ij")
     return np.stack([gx.ravel(), gy.ravel(), gz.ravel()], axis=1)

@@ -24,10 +24,10 @@ fn pose(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<Pose> {
 /// observation, and the next pose the argmax of ``mean + beta * std``.
 ///
 /// ``BayesOptUcb(lower, upper, *, seed=0, **settings)``: ``lower``/``upper`` are the corners
-/// of the search box (metres); the settings are the keys of a ``[scan.policy]`` section
+/// of the search box (metres); the settings are the keys of a ``[scan]`` section
 /// (``beta``, ``max_steps``, ``grid``, ``random_candidates``, ``initial_random``,
-/// ``refine_tolerance``, ``converge_window``, ``converge_radius``, ``gp``), defaults the
-/// paper's.
+/// ``refine_tolerance``, ``incremental``, ``converge_window``, ``converge_radius``, ``gp``),
+/// defaults the paper's.
 #[pyclass(name = "BayesOptUcb", module = "ptrank")]
 pub struct PyBayesOptUcb {
     inner: BayesOptUcb,

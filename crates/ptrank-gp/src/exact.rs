@@ -51,10 +51,35 @@ pub struct ExactGp {
     x: ndarray::Array2<f64>,
     kernel: Kernel,
     noise: f64,
-    chol: Cholesky,
+    /// Lower Cholesky factor of `K + (noise + jitter)·I`.
+    l: Mat<f64>,
+    /// Jitter the factorisation needed (0 when none).
+    jitter: f64,
     alpha: Vec<f64>,
+    /// The targets minus `y_offset`.
+    y: Vec<f64>,
     y_offset: f64,
     log_marginal_likelihood: f64,
+    log_det: f64,
+    /// `C⁻¹` and `∂K/∂log l`, kept by [`ExactGpConfig::fit_extendable`] so that
+    /// [`ExactGp::append`] can extend the fit in `O(n²)`.
+    extension: Option<Box<Extension>>,
+}
+
+#[derive(Debug, Clone)]
+struct Extension {
+    cinv: Mat<f64>,
+    dk: Mat<f64>,
+}
+
+/// Everything one evaluation of the log marginal likelihood computes.
+struct Lml {
+    value: f64,
+    grad: [f64; 2],
+    chol: Cholesky,
+    alpha: Vec<f64>,
+    cinv: Mat<f64>,
+    dl: Mat<f64>,
 }
 
 /// Log marginal likelihood of `y` and its gradient in `(log l, log σ²)`.
@@ -64,6 +89,10 @@ pub fn log_marginal_likelihood(
     kernel: Kernel,
     noise: f64,
 ) -> Result<(f64, [f64; 2], Cholesky, Vec<f64>)> {
+    lml(dist, y, kernel, noise).map(|p| (p.value, p.grad, p.chol, p.alpha))
+}
+
+fn lml(dist: &Mat<f64>, y: &[f64], kernel: Kernel, noise: f64) -> Result<Lml> {
     let n = y.len();
     let mut c = Mat::<f64>::zeros(n, n);
     let mut dl = Mat::<f64>::zeros(n, n);
@@ -97,7 +126,7 @@ pub fn log_marginal_likelihood(
             gv += 0.5 * w * k;
         }
     }
-    Ok((value, [gl, gv], chol, alpha))
+    Ok(Lml { value, grad: [gl, gv], chol, alpha, cinv, dl })
 }
 
 impl ExactGpConfig {
@@ -120,6 +149,16 @@ impl ExactGpConfig {
     /// Fits hyperparameters by bounded maximum likelihood (projected gradient ascent in log
     /// space from evenly spread starts) and conditions on `(x, y)`.
     pub fn fit(&self, x: ArrayView2<'_, f64>, y: ArrayView1<'_, f64>) -> Result<ExactGp> {
+        self.fit_with(x, y, false)
+    }
+
+    /// As [`ExactGpConfig::fit`], keeping `C⁻¹` and `∂K/∂log l` (two more `n × n` matrices) so
+    /// that [`ExactGp::append`] can add observations one at a time in `O(n²)`.
+    pub fn fit_extendable(&self, x: ArrayView2<'_, f64>, y: ArrayView1<'_, f64>) -> Result<ExactGp> {
+        self.fit_with(x, y, true)
+    }
+
+    fn fit_with(&self, x: ArrayView2<'_, f64>, y: ArrayView1<'_, f64>, extendable: bool) -> Result<ExactGp> {
         self.validate()?;
         if x.nrows() != y.len() || x.nrows() == 0 {
             return Err(Error::InvalidInput(format!("{} inputs but {} targets", x.nrows(), y.len())));
@@ -159,8 +198,20 @@ impl ExactGpConfig {
         }
         let (theta, _) = best.ok_or_else(|| Error::Diverged("no start point could be evaluated".into()))?;
         let kernel = Kernel { kind: self.kernel, log_lengthscale: theta[0], log_variance: theta[1] };
-        let (lml, _, chol, alpha) = log_marginal_likelihood(&dist, &yc, kernel, self.noise)?;
-        Ok(ExactGp { x: x.to_owned(), kernel, noise: self.noise, chol, alpha, y_offset, log_marginal_likelihood: lml })
+        let parts = lml(&dist, &yc, kernel, self.noise)?;
+        Ok(ExactGp {
+            x: x.to_owned(),
+            kernel,
+            noise: self.noise,
+            l: parts.chol.l().to_owned(),
+            jitter: parts.chol.jitter,
+            alpha: parts.alpha,
+            y: yc,
+            y_offset,
+            log_marginal_likelihood: parts.value,
+            log_det: parts.chol.log_det(),
+            extension: extendable.then(|| Box::new(Extension { cinv: parts.cinv, dk: parts.dl })),
+        })
     }
 }
 
@@ -225,23 +276,157 @@ impl ExactGp {
 
     /// Predictive mean and variance of the latent function at the rows of `xs`.
     pub fn predict(&self, xs: ArrayView2<'_, f64>) -> Result<(Array1<f64>, Array1<f64>)> {
+        let (kstar, v) = self.cross(xs)?;
+        let prior = self.kernel.eval(0.0);
+        let mean = (0..xs.nrows())
+            .map(|j| self.y_offset + kstar.col_as_slice(j).iter().zip(&self.alpha).map(|(k, a)| k * a).sum::<f64>())
+            .collect();
+        let var =
+            (0..xs.nrows()).map(|j| (prior - v.col_as_slice(j).iter().map(|v| v * v).sum::<f64>()).max(0.0)).collect();
+        Ok((mean, var))
+    }
+
+    /// `K(X, xs)` (`n × m`) and `L⁻¹ K(X, xs)`.
+    fn cross(&self, xs: ArrayView2<'_, f64>) -> Result<(Mat<f64>, Mat<f64>)> {
         if xs.ncols() != self.x.ncols() {
             return Err(Error::InvalidInput(format!("inputs have {} columns, the GP {}", xs.ncols(), self.x.ncols())));
         }
-        let n = self.x.nrows();
         let d = distances(self.x.view(), xs);
-        let mut kstar = Mat::<f64>::zeros(n, xs.nrows());
+        let mut kstar = Mat::<f64>::zeros(self.x.nrows(), xs.nrows());
         for j in 0..xs.nrows() {
             self.kernel.eval_many(d.col_as_slice(j), kstar.col_as_slice_mut(j));
         }
-        let v = self.chol.solve_lower(&kstar);
-        let prior = self.kernel.eval(0.0);
-        let mean = (0..xs.nrows())
-            .map(|j| self.y_offset + (0..n).map(|i| kstar[(i, j)] * self.alpha[i]).sum::<f64>())
-            .collect();
-        let var =
-            (0..xs.nrows()).map(|j| (prior - (0..n).map(|i| v[(i, j)] * v[(i, j)]).sum::<f64>()).max(0.0)).collect();
-        Ok((mean, var))
+        let mut v = kstar.clone();
+        faer::linalg::triangular_solve::solve_lower_triangular_in_place(self.l.as_ref(), v.as_mut(), faer::Par::Seq);
+        Ok((kstar, v))
+    }
+
+    /// `L⁻¹ K(X, xs)` (`n × m`) and `L⁻¹ (y − offset)`: predictions at `xs` are
+    /// `offset + vᵀβ` and `k(0) − ‖v_j‖²`, and both grow by one row when the fit is extended
+    /// with [`ExactGp::append`] (rows of `L` above the new one do not change).
+    pub fn whitened(&self, xs: ArrayView2<'_, f64>) -> Result<(Mat<f64>, Vec<f64>)> {
+        let (_, v) = self.cross(xs)?;
+        let mut beta = Mat::from_fn(self.y.len(), 1, |i, _| self.y[i]);
+        faer::linalg::triangular_solve::solve_lower_triangular_in_place(self.l.as_ref(), beta.as_mut(), faer::Par::Seq);
+        Ok((v, (0..self.y.len()).map(|i| beta[(i, 0)]).collect()))
+    }
+
+    /// The lower Cholesky factor `L` of `K + noise·I`.
+    pub fn lower_factor(&self) -> faer::MatRef<'_, f64> {
+        self.l.as_ref()
+    }
+
+    /// The training inputs.
+    pub fn inputs(&self) -> ArrayView2<'_, f64> {
+        self.x.view()
+    }
+
+    /// The training targets minus the offset subtracted before fitting.
+    pub fn centred_targets(&self) -> &[f64] {
+        &self.y
+    }
+
+    /// The offset subtracted from the targets (their mean with `normalize_mean`, else 0).
+    pub fn y_offset(&self) -> f64 {
+        self.y_offset
+    }
+
+    /// The fit extended by one observation in `O(n²)` — a new row of `L`, a rank-one update of
+    /// `C⁻¹`, new `α` and likelihood — with the hyperparameters kept, if they still satisfy the
+    /// bounded fit's optimality conditions on the extended data: fixed, or on a bound of `config`
+    /// with the log-likelihood gradient pointing out of the box (a KKT point, so a local
+    /// maximum of the bounded likelihood, which is what one L-BFGS-B start finds too). `None`
+    /// when they do not, or when the extension is not possible (a fit made without
+    /// [`ExactGpConfig::fit_extendable`], a free amplitude, `normalize_mean`, a new pivot that is
+    /// not positive, a different kernel or noise in `config`): then refit.
+    pub fn append(&self, config: &ExactGpConfig, x_new: &[f64], y_new: f64) -> Result<Option<ExactGp>> {
+        let Some(ext) = &self.extension else { return Ok(None) };
+        if x_new.len() != self.x.ncols() {
+            return Err(Error::InvalidInput(format!(
+                "an input of {} values for a GP on {}",
+                x_new.len(),
+                self.x.ncols()
+            )));
+        }
+        if !x_new.iter().all(|v| v.is_finite()) || !y_new.is_finite() {
+            return Err(Error::InvalidInput("GP training data contains a non-finite value".into()));
+        }
+        let fixed_variance = config.variance_bounds.0 == config.variance_bounds.1;
+        if config.normalize_mean || !fixed_variance || config.kernel != self.kernel.kind || config.noise != self.noise {
+            return Ok(None);
+        }
+        let n = self.x.nrows();
+        let (mut b, mut db) = (vec![0.0; n], vec![0.0; n]);
+        let r: Vec<f64> =
+            (0..n).map(|i| self.x.row(i).iter().zip(x_new).map(|(a, c)| (a - c).powi(2)).sum::<f64>().sqrt()).collect();
+        self.kernel.eval_with_grad_many(&r, &mut b, &mut db);
+        let c = self.kernel.eval(0.0) + self.noise + self.jitter;
+        // New row of L: l = L⁻¹ b, pivot d² = c − ‖l‖².
+        let mut row = Mat::from_fn(n, 1, |i, _| b[i]);
+        faer::linalg::triangular_solve::solve_lower_triangular_in_place(self.l.as_ref(), row.as_mut(), faer::Par::Seq);
+        let d2 = c - (0..n).map(|i| row[(i, 0)] * row[(i, 0)]).sum::<f64>();
+        // A pivot that is not clearly positive (or NaN): refit with the jitter rule instead.
+        if d2.is_nan() || d2 <= 1e-12 * c {
+            return Ok(None);
+        }
+        let mut l = Mat::<f64>::zeros(n + 1, n + 1);
+        for j in 0..n {
+            l.col_as_slice_mut(j)[..n].copy_from_slice(self.l.col_as_slice(j));
+            l[(n, j)] = row[(j, 0)];
+        }
+        l[(n, n)] = d2.sqrt();
+        // C⁻¹ of the bordered matrix: u = C⁻¹ b, s = c − bᵀu = d².
+        let u: Vec<f64> = (0..n).map(|i| ext.cinv.col_as_slice(i).iter().zip(&b).map(|(a, c)| a * c).sum()).collect();
+        let mut cinv = Mat::<f64>::zeros(n + 1, n + 1);
+        let mut dk = Mat::<f64>::zeros(n + 1, n + 1);
+        for j in 0..n {
+            let (src, dst) = (ext.cinv.col_as_slice(j), &mut cinv.col_as_slice_mut(j)[..n]);
+            for i in 0..n {
+                dst[i] = src[i] + u[i] * u[j] / d2;
+            }
+            cinv[(n, j)] = -u[j] / d2;
+            cinv[(j, n)] = -u[j] / d2;
+            dk.col_as_slice_mut(j)[..n].copy_from_slice(ext.dk.col_as_slice(j));
+            dk[(n, j)] = db[j];
+            dk[(j, n)] = db[j];
+        }
+        cinv[(n, n)] = 1.0 / d2;
+        dk[(n, n)] = self.kernel.eval_with_grad(0.0).1;
+        let mut y = self.y.clone();
+        y.push(y_new - self.y_offset);
+        let alpha: Vec<f64> = (0..=n).map(|i| cinv.col_as_slice(i).iter().zip(&y).map(|(a, c)| a * c).sum()).collect();
+        let log_det = self.log_det + d2.ln();
+        let m = (n + 1) as f64;
+        let value = -0.5 * y.iter().zip(&alpha).map(|(a, b)| a * b).sum::<f64>() - 0.5 * log_det - 0.5 * m * LN_2PI;
+        let (lo, hi) = (config.lengthscale_bounds.0.ln(), config.lengthscale_bounds.1.ln());
+        let t = self.kernel.log_lengthscale;
+        if hi > lo {
+            // ∂/∂log l = ½ Σ (α αᵀ − C⁻¹) ∘ ∂K/∂log l.
+            let mut g = 0.0;
+            for j in 0..=n {
+                let (cj, dj) = (cinv.col_as_slice(j), dk.col_as_slice(j));
+                g += (0..=n).map(|i| (alpha[i] * alpha[j] - cj[i]) * dj[i]).sum::<f64>();
+            }
+            let kkt = (t >= hi && g >= 0.0) || (t <= lo && g <= 0.0);
+            if !kkt {
+                return Ok(None);
+            }
+        }
+        let mut x = self.x.clone();
+        x.push_row(ndarray::ArrayView1::from(x_new)).map_err(|e| Error::InvalidInput(e.to_string()))?;
+        Ok(Some(ExactGp {
+            x,
+            kernel: self.kernel,
+            noise: self.noise,
+            l,
+            jitter: self.jitter,
+            alpha,
+            y,
+            y_offset: self.y_offset,
+            log_marginal_likelihood: value,
+            log_det,
+            extension: Some(Box::new(Extension { cinv, dk })),
+        }))
     }
 
     /// The noise variance the GP was fitted with.
@@ -265,6 +450,64 @@ mod tests {
         let k = (-0.5 * (0.3f64 / 0.7).powi(2)).exp();
         assert!((m[0] - k * 2.0 / 1.5).abs() < 1e-12);
         assert!((v[0] - (1.0 - k * k / 1.5)).abs() < 1e-12);
+    }
+
+    /// Appending one observation at a time equals refitting on everything, where the
+    /// hyperparameters stay put: a fixed length scale, and one pinned at its upper bound.
+    #[test]
+    fn append_equals_a_full_fit() {
+        let pts =
+            |n: usize| ndarray::Array2::from_shape_fn((n, 3), |(i, d)| 0.05 * ((i * 7 + d * 3) as f64 * 0.618).fract());
+        let bump = |x: ArrayView2<'_, f64>| {
+            x.rows()
+                .into_iter()
+                .map(|r| (-(r[0] - 0.03).powi(2) / 1.28e-4 - (r[1] - 0.02).powi(2) / 1.28e-4).exp())
+                .collect::<Array1<f64>>()
+        };
+        let pinned = ExactGpConfig { lengthscale_bounds: (1e-5, 0.01), noise: 0.5, starts: 3, ..Default::default() };
+        let fixed = ExactGpConfig { lengthscale_bounds: (0.02, 0.02), ..pinned.clone() };
+        let x = pts(40);
+        let y = bump(x.view());
+        let test = pts(57).slice(ndarray::s![40.., ..]).to_owned();
+        for cfg in [pinned, fixed] {
+            let mut gp = cfg.fit_extendable(x.slice(ndarray::s![..20, ..]), y.slice(ndarray::s![..20])).unwrap();
+            for i in 20..40 {
+                gp = gp.append(&cfg, x.row(i).as_slice().unwrap(), y[i]).unwrap().expect("the length scale stays put");
+            }
+            let full = cfg.fit(x.view(), y.view()).unwrap();
+            assert_eq!(gp.kernel(), full.kernel());
+            assert!((gp.log_marginal_likelihood() - full.log_marginal_likelihood()).abs() < 1e-9);
+            let ((m1, v1), (m2, v2)) = (gp.predict(test.view()).unwrap(), full.predict(test.view()).unwrap());
+            for j in 0..test.nrows() {
+                assert!(
+                    (m1[j] - m2[j]).abs() < 1e-10 && (v1[j] - v2[j]).abs() < 1e-10,
+                    "{j}: {} {} vs {} {}",
+                    m1[j],
+                    v1[j],
+                    m2[j],
+                    v2[j]
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn append_declines_when_the_optimum_moves() {
+        // An interior maximum-likelihood length scale: no bound holds it, so every new
+        // observation asks for a refit.
+        let x = ndarray::Array2::from_shape_fn((12, 1), |(i, _)| i as f64 * 0.5);
+        let y: Array1<f64> = x.column(0).mapv(|v| (v * 1.3).sin());
+        let cfg = ExactGpConfig { lengthscale_bounds: (0.05, 20.0), noise: 1e-2, ..Default::default() };
+        let gp = cfg.fit_extendable(x.view(), y.view()).unwrap();
+        assert!(gp.append(&cfg, &[6.2], (6.2f64 * 1.3).sin()).unwrap().is_none());
+        // Without the kept matrices, or with another noise, it declines too.
+        let plain = cfg.fit(x.view(), y.view()).unwrap();
+        let fixed = ExactGpConfig { lengthscale_bounds: (1.0, 1.0), ..cfg.clone() };
+        assert!(plain.append(&fixed, &[6.2], 0.1).unwrap().is_none());
+        let gp = fixed.fit_extendable(x.view(), y.view()).unwrap();
+        assert!(gp.append(&ExactGpConfig { noise: 0.5, ..fixed.clone() }, &[6.2], 0.1).unwrap().is_none());
+        assert!(gp.append(&fixed, &[6.2], 0.1).unwrap().is_some());
+        assert!(gp.append(&fixed, &[f64::NAN], 0.1).is_err());
     }
 
     #[test]

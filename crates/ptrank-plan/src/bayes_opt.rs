@@ -66,6 +66,13 @@ pub struct BayesOptConfig {
     /// Compass-search refinement of the best candidate stops below this step (metres); 0 turns
     /// refinement off.
     pub refine_tolerance: f64,
+    /// Refit in `O(n²)` by extending the previous fit with the new observation whenever the
+    /// previous length scale still satisfies the bounded maximum-likelihood conditions on the
+    /// extended data (it sits on a bound, the gradient pointing outwards: a local maximum, as one
+    /// L-BFGS-B start finds), and update the acquisition over the candidates by one row in
+    /// `O(n·candidates)`; otherwise, and always when false, the multi-start fit of `gp` runs on
+    /// every observation and the acquisition is recomputed in `O(n²·candidates)`.
+    pub incremental: bool,
     /// Convergence: the last `converge_window` asked poses ...
     pub converge_window: usize,
     /// ... all lie within this distance (metres) of their mean.
@@ -92,6 +99,7 @@ impl Default for BayesOptConfig {
             random_candidates: 1000,
             initial_random: 5,
             refine_tolerance: 1e-4,
+            incremental: true,
             converge_window: 15,
             converge_radius: 1e-3,
         }
@@ -165,6 +173,78 @@ pub struct BayesOptUcb {
     observations: Vec<(Pose, f64)>,
     asked: Vec<Pose>,
     gp: Option<ExactGp>,
+    /// Whether `gp` extends the previous fit by one observation (see `incremental`).
+    extended: bool,
+    /// The acquisition's ingredients over `candidates`, for the current or the previous `gp`.
+    cache: Option<CandidateCache>,
+}
+
+/// Predictions over the candidate set in whitened form: `V = L⁻¹ K(X, candidates)` row by row,
+/// `β = L⁻¹ y`, and the running sums `Σ_i V_i β_i` (the mean) and `Σ_i V_i²` (the explained
+/// variance). Extending the GP by one observation adds one row to each.
+#[derive(Debug, Clone)]
+struct CandidateCache {
+    rows: Vec<Vec<f64>>,
+    beta: Vec<f64>,
+    mean: Vec<f64>,
+    explained: Vec<f64>,
+    kernel: ptrank_gp::Kernel,
+}
+
+impl CandidateCache {
+    fn build(gp: &ExactGp, candidates: &Array2<f64>) -> Result<Self> {
+        let (v, beta) = gp.whitened(candidates.view())?;
+        let (n, m) = (v.nrows(), v.ncols());
+        let mut rows = vec![vec![0.0; m]; n];
+        let (mut mean, mut explained) = (vec![0.0; m], vec![0.0; m]);
+        for j in 0..m {
+            for (i, &x) in v.col_as_slice(j).iter().enumerate() {
+                rows[i][j] = x;
+                mean[j] += x * beta[i];
+                explained[j] += x * x;
+            }
+        }
+        Ok(Self { rows, beta, mean, explained, kernel: gp.kernel() })
+    }
+
+    /// Adds the row of the GP's last observation (the GP extends the one the cache was built
+    /// for by exactly that observation).
+    fn extend(&mut self, gp: &ExactGp, candidates: &Array2<f64>) {
+        let l = gp.lower_factor();
+        let n = self.rows.len();
+        let m = candidates.nrows();
+        let x = gp.inputs().row(n).to_owned();
+        let r: Vec<f64> = candidates
+            .rows()
+            .into_iter()
+            .map(|c| c.iter().zip(&x).map(|(a, b)| (a - b).powi(2)).sum::<f64>().sqrt())
+            .collect();
+        let mut row = vec![0.0; m];
+        gp.kernel().eval_many(&r, &mut row);
+        // v_new = (k_new − Σ_i l_{n,i} v_i) / l_{n,n}.
+        for (i, prev) in self.rows.iter().enumerate() {
+            let c = l[(n, i)];
+            for (a, b) in row.iter_mut().zip(prev) {
+                *a -= c * b;
+            }
+        }
+        let d = l[(n, n)];
+        let y = gp.centred_targets()[n];
+        let beta = (y - (0..n).map(|i| l[(n, i)] * self.beta[i]).sum::<f64>()) / d;
+        for ((v, mean), explained) in row.iter_mut().zip(&mut self.mean).zip(&mut self.explained) {
+            *v /= d;
+            *mean += *v * beta;
+            *explained += *v * *v;
+        }
+        self.rows.push(row);
+        self.beta.push(beta);
+    }
+
+    fn ucb(&self, gp: &ExactGp, beta: f64) -> Vec<f64> {
+        let prior = gp.kernel().eval(0.0);
+        let offset = gp.y_offset();
+        self.mean.iter().zip(&self.explained).map(|(m, e)| offset + m + beta * (prior - e).max(0.0).sqrt()).collect()
+    }
 }
 
 impl BayesOptUcb {
@@ -199,7 +279,16 @@ impl BayesOptUcb {
                 candidates[[r, d]] = p[d];
             }
         }
-        Ok(Self { config, rng, candidates, observations: Vec::new(), asked: Vec::new(), gp: None })
+        Ok(Self {
+            config,
+            rng,
+            candidates,
+            observations: Vec::new(),
+            asked: Vec::new(),
+            gp: None,
+            extended: false,
+            cache: None,
+        })
     }
 
     /// The settings.
@@ -211,7 +300,20 @@ impl BayesOptUcb {
     /// then the maximiser of `μ + β σ` under the GP fitted to everything told so far.
     pub fn ask(&mut self) -> Result<Pose> {
         let pose = match (&self.gp, self.observations.len() >= self.config.initial_random) {
-            (Some(gp), true) => maximise_ucb(&self.config, &self.candidates, gp, &mut self.rng)?,
+            (Some(gp), true) => {
+                let n = gp.inputs().nrows();
+                let cache = match self.cache.take() {
+                    Some(c) if c.rows.len() == n && c.kernel == gp.kernel() => c,
+                    Some(mut c) if self.extended && c.rows.len() + 1 == n && c.kernel == gp.kernel() => {
+                        c.extend(gp, &self.candidates);
+                        c
+                    }
+                    _ => CandidateCache::build(gp, &self.candidates)?,
+                };
+                let ucb = cache.ucb(gp, self.config.beta);
+                self.cache = Some(cache);
+                maximise_ucb(&self.config, &self.candidates, &ucb, gp, &mut self.rng)?
+            }
             // No data and no random start: the prior UCB is flat, so any candidate will do.
             (None, true) => row_pose(&self.candidates, self.rng.random_range(0..self.candidates.nrows())),
             (_, false) => uniform_pose(&self.config, &mut self.rng),
@@ -231,7 +333,7 @@ impl BayesOptUcb {
         }
         if !bo.observations.is_empty() {
             let (x, y) = bo.training_data();
-            bo.gp = Some(bo.config.gp.fit(x.view(), y.view())?);
+            bo.gp = Some(bo.fit(x.view(), y.view())?);
         }
         Ok(bo)
     }
@@ -240,10 +342,24 @@ impl BayesOptUcb {
     /// gave `reward`, and refits the GP on every observation.
     pub fn tell(&mut self, pose: Pose, reward: f64) -> Result<()> {
         self.check_observation(pose, reward)?;
+        let extended = match (&self.gp, self.config.incremental) {
+            (Some(gp), true) => gp.append(&self.config.gp, &pose, reward)?,
+            _ => None,
+        };
         self.observations.push((pose, reward));
-        let (x, y) = self.training_data();
-        self.gp = Some(self.config.gp.fit(x.view(), y.view())?);
+        self.extended = extended.is_some();
+        self.gp = Some(match extended {
+            Some(gp) => gp,
+            None => {
+                let (x, y) = self.training_data();
+                self.fit(x.view(), y.view())?
+            }
+        });
         Ok(())
+    }
+
+    fn fit(&self, x: ndarray::ArrayView2<'_, f64>, y: ndarray::ArrayView1<'_, f64>) -> Result<ExactGp> {
+        Ok(if self.config.incremental { self.config.gp.fit_extendable(x, y)? } else { self.config.gp.fit(x, y)? })
     }
 
     fn check_observation(&self, pose: Pose, reward: f64) -> Result<()> {
@@ -348,12 +464,18 @@ impl BayesOptUcb {
     }
 }
 
-fn maximise_ucb(config: &BayesOptConfig, candidates: &Array2<f64>, gp: &ExactGp, rng: &mut SeededRng) -> Result<Pose> {
+/// The argmax of the acquisition `ucb` over the candidates (ties at random), refined.
+fn maximise_ucb(
+    config: &BayesOptConfig,
+    candidates: &Array2<f64>,
+    ucb: &[f64],
+    gp: &ExactGp,
+    rng: &mut SeededRng,
+) -> Result<Pose> {
     let ucb_of = |xs: &Array2<f64>| -> Result<Vec<f64>> {
         let (mean, var) = gp.predict(xs.view())?;
         Ok(mean.iter().zip(var.iter()).map(|(m, v)| m + config.beta * v.sqrt()).collect())
     };
-    let ucb = ucb_of(candidates)?;
     let top = ucb.iter().copied().fold(f64::NEG_INFINITY, f64::max);
     if !top.is_finite() {
         return Err(Error::Numerical("the UCB acquisition is not finite".into()));

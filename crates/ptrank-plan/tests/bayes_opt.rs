@@ -168,3 +168,26 @@ fn resume_equals_telling_one_by_one() {
     let err = BayesOptUcb::resume(cfg, 9, &bad).unwrap_err().to_string();
     assert!(err.contains("outside the search box"), "{err}");
 }
+
+/// The incremental refit and acquisition make the same decisions as refitting from scratch on
+/// every observation (where the length scale sits on its bound, as it does here throughout).
+#[test]
+fn incremental_steps_match_full_refits() {
+    let f = bump([0.031, 0.018, 0.012], 0.008, 3.0);
+    let noise = Normal::new(0.0, 0.05).unwrap();
+    let run = |incremental: bool| {
+        let cfg = BayesOptConfig { max_steps: 80, incremental, ..BayesOptConfig::default() };
+        let mut bo = BayesOptUcb::new(cfg, 4).unwrap();
+        let mut noise_rng = rng_from_seed(21);
+        let trace = bo.run(|p| f(p) + noise.sample(&mut noise_rng)).unwrap();
+        // On the upper bound: the case the incremental path serves.
+        assert!((bo.gp().unwrap().kernel().lengthscale() - 0.01).abs() < 1e-12);
+        trace
+    };
+    let (fast, full) = (run(true), run(false));
+    assert_eq!(fast.observations.len(), full.observations.len());
+    for (k, ((a, ra), (b, rb))) in fast.observations.iter().zip(&full.observations).enumerate() {
+        assert!(dist(*a, *b) < 1e-9, "step {k}: {a:?} vs {b:?}");
+        assert!((ra - rb).abs() < 1e-9);
+    }
+}

@@ -46,6 +46,39 @@ fn reward(p: Pose) -> f64 {
     (-d2 / (2.0 * WIDTH * WIDTH)).exp()
 }
 
+/// Fit and predict seconds of repeated steps.
+#[derive(Default)]
+struct Timings {
+    fit: Vec<f64>,
+    predict: Vec<f64>,
+}
+
+impl Timings {
+    fn push(&mut self, (fit, predict): (f64, f64)) {
+        self.fit.push(fit);
+        self.predict.push(predict);
+    }
+
+    fn step(&self) -> f64 {
+        median(self.fit.iter().zip(&self.predict).map(|(f, p)| f + p).collect())
+    }
+}
+
+/// Seconds of `tell(last of poses)` and the `ask` after it, on a policy that has seen the
+/// others (and, with `asked`, asked once after them).
+fn step(cfg: &BayesOptConfig, seed: u64, poses: &[(Pose, f64)], asked: bool) -> Result<(f64, f64)> {
+    let (last, before) = poses.split_last().context("a step needs at least one pose")?;
+    let mut bo = BayesOptUcb::resume(cfg.clone(), seed, before)?;
+    if asked && !before.is_empty() {
+        bo.ask()?;
+    }
+    let t0 = Instant::now();
+    bo.tell(last.0, last.1)?;
+    let t1 = Instant::now();
+    bo.ask()?;
+    Ok(((t1 - t0).as_secs_f64(), t1.elapsed().as_secs_f64()))
+}
+
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
     let m = v.len() / 2;
@@ -105,30 +138,29 @@ pub fn run(a: &BoBenchArgs) -> Result<()> {
     }
     let candidates = grid.iter().product::<usize>();
     for &n in &a.n {
-        let (mut fits, mut asks, mut policy) = (Vec::new(), Vec::new(), Vec::new());
+        let mut warm = Timings::default();
+        let mut cold = Timings::default();
+        let mut policy = Vec::new();
         for _ in 0..a.repeats {
-            // A step is the refit after the n-th observation (`tell`) and the next `ask`.
-            let mut bo = BayesOptUcb::resume(cfg.clone(), a.seed, &poses[..n - 1])?;
-            let t0 = Instant::now();
-            bo.tell(poses[n - 1].0, poses[n - 1].1)?;
-            let t1 = Instant::now();
-            bo.ask()?;
-            let t2 = Instant::now();
-            fits.push((t1 - t0).as_secs_f64());
-            asks.push((t2 - t1).as_secs_f64());
-            // The policy's own defaults: 1000 more random candidates and compass refinement.
-            let mut full = BayesOptUcb::resume(BayesOptConfig { grid, ..defaults.clone() }, a.seed, &poses[..n])?;
-            let t3 = Instant::now();
-            full.ask()?;
-            policy.push((t1 - t0).as_secs_f64() + t3.elapsed().as_secs_f64());
+            // A loop step: the refit after the n-th observation (`tell`) and the next `ask`, the
+            // policy having asked after the (n−1)-th as it does in a scan (so the incremental
+            // refit and acquisition apply where the length scale stays on its bound).
+            warm.push(step(&cfg, a.seed, &poses[..n], true)?);
+            // The same step from scratch: the multi-start fit and the whole acquisition.
+            cold.push(step(&BayesOptConfig { incremental: false, ..cfg.clone() }, a.seed, &poses[..n], false)?);
+            // The policy's defaults: 1000 more random candidates and compass refinement.
+            let (f, p) = step(&BayesOptConfig { grid, ..defaults.clone() }, a.seed, &poses[..n], true)?;
+            policy.push(f + p);
         }
-        let steps: Vec<f64> = fits.iter().zip(&asks).map(|(f, p)| f + p).collect();
         println!(
             "{}",
             serde_json::json!({
                 "bench": "bo", "n": n, "candidates": candidates,
-                "step_s_median": median(steps), "fit_s_median": median(fits),
-                "predict_s_median": median(asks), "policy_step_s_median": median(policy),
+                "step_s_median": warm.step(), "fit_s_median": median(warm.fit.clone()),
+                "predict_s_median": median(warm.predict.clone()),
+                "cold_step_s_median": cold.step(), "cold_fit_s_median": median(cold.fit.clone()),
+                "cold_predict_s_median": median(cold.predict.clone()),
+                "policy_step_s_median": median(policy),
             })
         );
     }
