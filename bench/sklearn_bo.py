@@ -86,7 +86,7 @@ def main():
             fits.append(f)
             preds.append(p)
         print(json.dumps({
-            "bench": "bo", "peer": "scikit-learn", "n": n, "candidates": len(candidates),
+            "peer": "scikit-learn", "mode": "bo", "n": n, "candidates": len(candidates),
             "step_s_median": statistics.median(f + p for f, p in zip(fits, preds)),
             "fit_s_median": statistics.median(fits), "predict_s_median": statistics.median(preds),
         }), flush=True)
@@ -102,7 +102,7 @@ def main():
             x = np.vstack([x, pose])
             y = np.append(y, reward(pose))
         print(json.dumps({
-            "bench": "bo", "peer": "scikit-learn", "loop_steps": a.steps, "candidates": len(candidates),
+            "peer": "scikit-learn", "mode": "bo", "loop_steps": a.steps, "candidates": len(candidates),
             "loop_s": time.perf_counter() - t0, "fit_s": fit_s, "predict_s": pred_s,
             "best_reward": float(y.max()),
         }), flush=True)

@@ -457,3 +457,31 @@ fn a_diverged_fit_saves_nothing() {
     ]);
     assert_refused(&out, "numerical failure", &model);
 }
+
+/// `bench bo` at smoke size: one JSON line per n and one for the loop, the poses for the peer
+/// written, bad arguments refused.
+#[test]
+fn bench_bo_reports_every_n_and_the_loop() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("bo");
+    let run =
+        ptrank(&["bench", "bo", "--n", "3,7", "--repeats", "1", "--steps", "9", "--grid", "4,3,2", "--out", s(&out)]);
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let lines: Vec<serde_json::Value> =
+        String::from_utf8_lossy(&run.stdout).lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    assert_eq!(lines.len(), 3);
+    for (line, n) in lines.iter().zip([3, 7]) {
+        assert_eq!(line["n"], n);
+        assert_eq!(line["candidates"], 24);
+        for key in ["step_s_median", "fit_s_median", "predict_s_median", "cold_step_s_median", "policy_step_s_median"] {
+            assert!(line[key].as_f64().unwrap() > 0.0, "{key}: {line}");
+        }
+    }
+    assert_eq!(lines[2]["loop_steps"], 9);
+    let poses = std::fs::read_to_string(out.join("poses.csv")).unwrap();
+    assert_eq!(poses.lines().next(), Some("x,y,z,reward"));
+    assert_eq!(poses.lines().count(), 1 + 7);
+    let bad = ptrank(&["bench", "bo", "--grid", "4,3", "--steps", "0"]);
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("--grid"));
+}

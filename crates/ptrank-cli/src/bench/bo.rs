@@ -152,16 +152,16 @@ pub fn run(a: &BoBenchArgs) -> Result<()> {
             let (f, p) = step(&BayesOptConfig { grid, ..defaults.clone() }, a.seed, &poses[..n], true)?;
             policy.push(f + p);
         }
-        println!(
-            "{}",
+        super::report::print_line(
+            "bo",
             serde_json::json!({
-                "bench": "bo", "n": n, "candidates": candidates,
+                "n": n, "candidates": candidates,
                 "step_s_median": warm.step(), "fit_s_median": median(warm.fit.clone()),
                 "predict_s_median": median(warm.predict.clone()),
                 "cold_step_s_median": cold.step(), "cold_fit_s_median": median(cold.fit.clone()),
                 "cold_predict_s_median": median(cold.predict.clone()),
                 "policy_step_s_median": median(policy),
-            })
+            }),
         );
     }
     if a.steps > 0 {
@@ -178,13 +178,13 @@ pub fn run(a: &BoBenchArgs) -> Result<()> {
             fit_s += t1.elapsed().as_secs_f64();
         }
         let best = bo.history().iter().map(|(_, r)| *r).fold(f64::NEG_INFINITY, f64::max);
-        println!(
-            "{}",
+        super::report::print_line(
+            "bo",
             serde_json::json!({
-                "bench": "bo", "loop_steps": a.steps, "candidates": candidates,
+                "loop_steps": a.steps, "candidates": candidates,
                 "loop_s": start.elapsed().as_secs_f64(), "fit_s": fit_s, "predict_s": predict_s,
                 "best_reward": best,
-            })
+            }),
         );
     }
     Ok(())
