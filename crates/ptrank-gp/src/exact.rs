@@ -96,19 +96,8 @@ fn lml(dist: &Mat<f64>, y: &[f64], kernel: Kernel, noise: f64) -> Result<Lml> {
     let n = y.len();
     let mut c = Mat::<f64>::zeros(n, n);
     let mut dl = Mat::<f64>::zeros(n, n);
-    // The lower triangle one column at a time (vectorised), then mirrored.
+    kernel.fill_symmetric_with_grad(dist, &mut c, &mut dl);
     for j in 0..n {
-        kernel.eval_with_grad_many(
-            &dist.col_as_slice(j)[j..],
-            &mut c.col_as_slice_mut(j)[j..],
-            &mut dl.col_as_slice_mut(j)[j..],
-        );
-    }
-    for j in 0..n {
-        for i in j + 1..n {
-            c[(j, i)] = c[(i, j)];
-            dl[(j, i)] = dl[(i, j)];
-        }
         c[(j, j)] += noise;
     }
     let chol = Cholesky::new(&c, "the GP covariance K + noise·I")?;

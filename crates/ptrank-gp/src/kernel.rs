@@ -57,6 +57,26 @@ impl Kernel {
         }
     }
 
+    /// The symmetric matrices `k(dist)` and `∂k/∂log l (dist)` into `k` and `dk` (all `n × n`):
+    /// the lower triangle one column at a time (contiguous in faer's column-major storage, one
+    /// vectorised pass each), then mirrored.
+    pub fn fill_symmetric_with_grad(&self, dist: &faer::Mat<f64>, k: &mut faer::Mat<f64>, dk: &mut faer::Mat<f64>) {
+        let n = dist.nrows();
+        for j in 0..n {
+            self.eval_with_grad_many(
+                &dist.col_as_slice(j)[j..],
+                &mut k.col_as_slice_mut(j)[j..],
+                &mut dk.col_as_slice_mut(j)[j..],
+            );
+        }
+        for j in 0..n {
+            for i in j + 1..n {
+                k[(j, i)] = k[(i, j)];
+                dk[(j, i)] = dk[(i, j)];
+            }
+        }
+    }
+
     /// [`Kernel::eval`] for many distances at once, into `k` (vectorised as
     /// [`Kernel::eval_with_grad_many`] is).
     ///

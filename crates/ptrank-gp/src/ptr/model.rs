@@ -257,21 +257,7 @@ impl<'a> PtrElbo<'a> {
             dk: Mat::zeros(n, n),
             chol: CholeskyWork::new(n),
         });
-        // The lower triangle column by column (contiguous in faer's column-major storage), in one
-        // vectorised pass each, then mirrored.
-        for j in 0..n {
-            kernel.eval_with_grad_many(
-                &dist.col_as_slice(j)[j..],
-                &mut c.col_as_slice_mut(j)[j..],
-                &mut dk.col_as_slice_mut(j)[j..],
-            );
-        }
-        for j in 0..n {
-            for i in j + 1..n {
-                c[(j, i)] = c[(i, j)];
-                dk[(j, i)] = dk[(i, j)];
-            }
-        }
+        kernel.fill_symmetric_with_grad(dist, c, dk);
         let noise: Vec<f64> = us.iter().map(|u| u.exp()).collect();
         for i in 0..n {
             c[(i, i)] += noise[i];
