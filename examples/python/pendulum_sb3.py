@@ -1,14 +1,18 @@
 """Demonstrations in, ML-PTR fitted, Stable-Baselines3 PPO trained on the learned reward.
 
     pip install ./python stable-baselines3 gymnasium     # SB3 brings torch
-    python examples/python/pendulum_sb3.py [--demos 10] [--steps 200000] [--seed 0]
+    python examples/python/pendulum_sb3.py [--demos 10] [--steps 500000] [--seed 0]
 
 1. Demonstrations: episodes of Pendulum-v1 driven by a hand-written swing-up controller (pump
    energy until near the top, then a PD balance), with noise on its torque, so they search
    before they settle, the kind of demonstration PTR is meant for. Only the observations are kept.
-2. `ptrank.fit(demos, "ml-ptr")`: a reward net ranked by time order alone.
-3. PPO on `LearnedRewardVecEnv(make_vec_env("Pendulum-v1", n_envs=4), model)`: the policy sees
-   only the learned reward; the true reward stays in `infos[i]["true_reward"]`.
+2. `ptrank.fit(demos, "ml-ptr", config=AUTHORS_RECIPE)`: a reward net ranked by time order
+   alone, trained as the PTR authors trained theirs for the paper's Table 3 (1000 AdamW steps on
+   fresh batches of 64 forward pairs, a ReLU output with a frozen running normalisation).
+3. PPO on `LearnedRewardVecEnv(make_vec_env("Pendulum-v1"), model, timing="s_t")` with the
+   authors' Pendulum settings (lr 5e-4, batch 64, entropy 0.001): the policy sees only the
+   learned reward of the state each action was chosen in; the true reward stays in
+   `infos[i]["true_reward"]`.
 4. The trained policy's true return over 10 test episodes, beside a random policy's and the
    demonstrator's (Pendulum-v1's best is about −150, random about −1200).
 """
@@ -25,6 +29,10 @@ from stable_baselines3.common.env_util import make_vec_env
 
 import ptrank
 from ptrank.sb3 import LearnedRewardVecEnv
+
+
+# The PTR authors' control-task trainer (README: "Neural PTR").
+AUTHORS_RECIPE = {"steps": 1000, "pairs": {"scheme": "forward"}, "mlp": {"output": "relu-norm"}}
 
 
 def swing_up(obs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -54,7 +62,7 @@ def episode_return(env: gymnasium.Env, act, seed: int) -> tuple[float, np.ndarra
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--demos", type=int, default=10)
-    ap.add_argument("--steps", type=int, default=200_000)
+    ap.add_argument("--steps", type=int, default=500_000)
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
     rng = np.random.default_rng(args.seed)
@@ -64,11 +72,11 @@ def main() -> None:
     print(f"demonstrator: mean true return {np.mean(returns):.1f} over {len(demos)} episodes")
 
     t = time.perf_counter()
-    model = ptrank.fit(list(demos), "ml-ptr", seed=args.seed, progress=True)
+    model = ptrank.fit(list(demos), "ml-ptr", seed=args.seed, config=AUTHORS_RECIPE, progress=True)
     print(f"ml-ptr fitted in {time.perf_counter() - t:.1f}s")
 
-    venv = LearnedRewardVecEnv(make_vec_env("Pendulum-v1", n_envs=4, seed=args.seed), model)
-    agent = PPO("MlpPolicy", venv, seed=args.seed, verbose=0)
+    venv = LearnedRewardVecEnv(make_vec_env("Pendulum-v1", seed=args.seed), model, timing="s_t")
+    agent = PPO("MlpPolicy", venv, learning_rate=5e-4, batch_size=64, ent_coef=0.001, seed=args.seed, verbose=0)
     t = time.perf_counter()
     agent.learn(total_timesteps=args.steps)
     print(f"PPO on the learned reward: {args.steps} steps in {time.perf_counter() - t:.0f}s")

@@ -1,8 +1,10 @@
 """A gymnasium wrapper that replaces an environment's reward with a learned one.
 
 ``LearnedReward(env, model)`` returns ``model(next_obs)`` from ``step``: the reward of the
-observation the step leads to (the convention of ptrank's control study); ``timing="current"``
-scores the observation before the step instead, ``r_t = R(s_t)``. The environment's own reward
+observation the step leads to, ``r_t = R(s_{t+1})`` (``timing="s_next"``); ``timing="s_t"``
+scores the observation before the step instead, ``r_t = R(s_t)``, as imitation's reward wrapper
+and the PTR authors' control runs do (the names of ``reward_timing`` in ``ptrank train-policy``;
+``"next"`` and ``"current"`` are older spellings). The environment's own reward
 is kept in ``info["true_reward"]``. Needs gymnasium (``pip install gymnasium``); ``import ptrank``
 does not.
 """
@@ -19,7 +21,15 @@ from ._ptrank import RewardModel
 
 __all__ = ["LearnedReward"]
 
-_TIMINGS = ("next", "current")
+_TIMINGS = ("s_next", "s_t")
+_OLD_TIMINGS = {"next": "s_next", "current": "s_t"}
+
+
+def _timing(timing: str) -> str:
+    timing = _OLD_TIMINGS.get(timing, timing)
+    if timing not in _TIMINGS:
+        raise InvalidInputError(f"timing must be one of {_TIMINGS}, not {timing!r}")
+    return timing
 
 
 def _check_space(space: Any, model: RewardModel) -> None:
@@ -42,16 +52,15 @@ class LearnedReward(gymnasium.Wrapper):
     model:
         A :class:`ptrank.RewardModel` (``ptrank.fit`` or ``ptrank.load_model``).
     timing:
-        ``"next"`` (default): the reward of the observation after the step; ``"current"``: of the
+        ``"s_next"`` (default): the reward of the observation after the step; ``"s_t"``: of the
         observation before it.
     """
 
-    def __init__(self, env: gymnasium.Env, model: RewardModel, *, timing: str = "next") -> None:
+    def __init__(self, env: gymnasium.Env, model: RewardModel, *, timing: str = "s_next") -> None:
         super().__init__(env)
         if not isinstance(model, RewardModel):
             raise InvalidInputError(f"model must be a ptrank.RewardModel, not {type(model).__name__}")
-        if timing not in _TIMINGS:
-            raise InvalidInputError(f"timing must be one of {_TIMINGS}, not {timing!r}")
+        timing = _timing(timing)
         _check_space(env.observation_space, model)
         self.model = model
         self.timing = timing
@@ -64,7 +73,7 @@ class LearnedReward(gymnasium.Wrapper):
 
     def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
         obs, reward, terminated, truncated, info = self.env.step(action)
-        scored = obs if self.timing == "next" else self._last_obs
+        scored = obs if self.timing == "s_next" else self._last_obs
         if scored is None:
             raise InvalidInputError("step() before reset(): call reset() first")
         self._last_obs = obs

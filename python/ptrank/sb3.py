@@ -1,9 +1,11 @@
 """A Stable-Baselines3 ``VecEnvWrapper`` that replaces every environment's reward with a learned one.
 
 ``LearnedRewardVecEnv(venv, model)`` scores all environments' next observations with one batched
-``predict`` per step. When an episode ends, SB3 has already reset that environment, so the
-observation scored is the episode's last one (``infos[i]["terminal_observation"]``), not the
-first of the next episode. The environments' own rewards are kept in
+``predict`` per step (``timing="s_next"``). When an episode ends, SB3 has already reset that
+environment, so the observation scored is the episode's last one
+(``infos[i]["terminal_observation"]``), not the first of the next episode. ``timing="s_t"``
+scores the observations the actions were chosen on instead (imitation's ``RewardVecEnvWrapper``,
+the PTR authors' runs). The environments' own rewards are kept in
 ``infos[i]["true_reward"]``. Needs stable-baselines3; ``import ptrank`` does not.
 """
 
@@ -16,6 +18,7 @@ from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
 from ._errors import InvalidInputError
 from ._ptrank import RewardModel
+from .gym import _timing
 
 __all__ = ["LearnedRewardVecEnv"]
 
@@ -23,7 +26,7 @@ __all__ = ["LearnedRewardVecEnv"]
 class LearnedRewardVecEnv(VecEnvWrapper):
     """Learned rewards for a vectorised environment (one batched ``predict`` per step)."""
 
-    def __init__(self, venv: VecEnv, model: RewardModel) -> None:
+    def __init__(self, venv: VecEnv, model: RewardModel, *, timing: str = "s_next") -> None:
         if not isinstance(model, RewardModel):
             raise InvalidInputError(f"model must be a ptrank.RewardModel, not {type(model).__name__}")
         shape = getattr(venv.observation_space, "shape", None)
@@ -32,18 +35,30 @@ class LearnedRewardVecEnv(VecEnvWrapper):
                 f"the environments' observations have shape {tuple(shape)} but the {model.learner} model "
                 f"expects {tuple(model.obs_shape)}"
             )
+        timing = _timing(timing)
         super().__init__(venv)
         self.model = model
+        self.timing = timing
+        self._last_obs: Any = None
 
     def reset(self) -> Any:
-        return self.venv.reset()
+        obs = self.venv.reset()
+        self._last_obs = np.array(obs, copy=True)
+        return obs
 
     def step_wait(self) -> tuple[Any, np.ndarray, np.ndarray, list[dict[str, Any]]]:
         obs, rewards, dones, infos = self.venv.step_wait()
-        scored = np.array(obs, copy=True)
-        for i, done in enumerate(dones):
-            if done and "terminal_observation" in infos[i]:
-                scored[i] = infos[i]["terminal_observation"]
+        if self.timing == "s_t":
+            if self._last_obs is None:
+                raise InvalidInputError("step() before reset(): call reset() first")
+            scored = self._last_obs
+        else:
+            scored = np.array(obs, copy=True)
+            for i, done in enumerate(dones):
+                if done and "terminal_observation" in infos[i]:
+                    scored[i] = infos[i]["terminal_observation"]
+        # An env that ended was reset by SB3: its next s_t is the new episode's first observation.
+        self._last_obs = np.array(obs, copy=True)
         learned = np.asarray(self.model(scored), dtype=np.float32)
         for i, info in enumerate(infos):
             info["true_reward"] = float(rewards[i])

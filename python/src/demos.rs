@@ -170,7 +170,7 @@ pub fn sample_pairs<'py>(
             out
         }
     };
-    let sampler = PairSampler { count: pairs, min_gap, allow_ties, swapped, balanced };
+    let sampler = PairSampler { count: pairs, min_gap, allow_ties, swapped, balanced, ..PairSampler::default() };
     let list = py.detach(|| guard(|| sampler.sample_lengths(&lengths, &mut rng_from_seed(seed)).py()))?;
     let mut out = Array2::<i64>::zeros((list.len(), 4));
     for (row, c) in out.rows_mut().into_iter().zip(&list) {

@@ -43,10 +43,13 @@ def test_learned_reward_scores_the_next_observation_and_keeps_the_true_reward() 
         assert info["true_reward"] == r_b
         assert (term_w, trunc_w) == (term_b, trunc_b)
 
-    current = LearnedReward(gymnasium.make("Pendulum-v1"), model, timing="current")
-    before, _ = current.reset(seed=3)
-    _, r, *_ = current.step(np.zeros(1, dtype=np.float32))
-    assert r == model(before[None])[0]
+    for timing in ("s_t", "current"):  # "current" is the older spelling
+        current = LearnedReward(gymnasium.make("Pendulum-v1"), model, timing=timing)
+        before, _ = current.reset(seed=3)
+        after, r, *_ = current.step(np.zeros(1, dtype=np.float32))
+        assert r == model(before[None])[0]
+        _, r, *_ = current.step(np.zeros(1, dtype=np.float32))
+        assert r == model(after[None])[0]
 
 
 def test_wrappers_refuse_a_model_of_another_shape() -> None:
@@ -74,3 +77,10 @@ def test_sb3_vec_env_scores_a_batch_and_terminal_observations() -> None:
         scored = np.array([info["terminal_observation"] if d else o for o, d, info in zip(obs, dones, infos)])
         np.testing.assert_allclose(rewards, model(scored).astype(np.float32))
         assert all("true_reward" in info for info in infos)
+    # r_t = R(s_t): the observations the actions were chosen on, the reset ones after an episode end.
+    venv = LearnedRewardVecEnv(make_vec_env("Pendulum-v1", n_envs=2, seed=0), model, timing="s_t")
+    before = venv.reset()
+    for _ in range(210):
+        obs, rewards, dones, infos = venv.step(np.zeros((2, 1), dtype=np.float32))
+        np.testing.assert_allclose(rewards, model(before).astype(np.float32))
+        before = obs

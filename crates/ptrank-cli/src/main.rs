@@ -7,6 +7,7 @@ mod demo;
 mod evaluate;
 mod fit;
 mod output;
+mod policy;
 mod predict;
 mod progress;
 mod rate;
@@ -46,6 +47,11 @@ enum Command {
     /// (Pendulum, Acrobot, Hopper, HalfCheetah, Ant: a PPO expert's episodes).
     #[command(subcommand)]
     Simulate(simulate::SimulateCommand),
+    /// Train a PPO policy on a saved reward model of a control task (or on its true reward),
+    /// then test it on the true reward.
+    TrainPolicy(policy::TrainPolicyArgs),
+    /// Re-run a trained policy's deterministic test episodes on the true reward.
+    EvaluatePolicy(policy::EvaluatePolicyArgs),
     /// One BO-UCB scanning trial of a reward model on a simulated phantom.
     Scan(scan::ScanArgs),
     /// The built-in example: grid world, exploratory demonstrations, GP-PTR, figure.
@@ -68,6 +74,8 @@ fn main() -> ExitCode {
         Command::Saliency(a) => saliency::run(a),
         Command::Rate(a) => rate::run(a),
         Command::Simulate(c) => simulate::run(c),
+        Command::TrainPolicy(a) => policy::train(a),
+        Command::EvaluatePolicy(a) => policy::evaluate(a),
         Command::Scan(a) => scan::run(a),
         Command::Demo(a) => demo::run(a),
         Command::Reproduce(r) => reproduce::run(r),

@@ -173,3 +173,105 @@ fn quick_control_study_writes_every_output() {
         assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("mujoco"));
     }
 }
+
+/// `true return: M ± S over …` of a train-policy or evaluate-policy stdout.
+fn true_return(stdout: &str) -> (f64, f64) {
+    let line = stdout.lines().find(|l| l.starts_with("true return: ")).unwrap_or_else(|| panic!("{stdout}"));
+    let f: Vec<&str> = line["true return: ".len()..].split_whitespace().collect();
+    (f[0].parse().unwrap(), f[2].parse().unwrap())
+}
+
+#[test]
+fn train_policy_writes_every_file_and_evaluate_policy_repeats_its_test() {
+    let dir = tempfile::tempdir().unwrap();
+    let pol = dir.path().join("policy");
+    let args = ["--env", "pendulum", "--reward", "true", "--steps", "2048", "--episodes", "3", "--seed", "4"];
+    let stdout = ok(&ptrank(&[&["train-policy"][..], &args, &["--out", s(&pol)]].concat()));
+    for f in ["policy/ppo.json", "curves.csv", "curves.png", "config.toml", "test_returns.csv"] {
+        assert!(pol.join(f).is_file(), "{f}");
+    }
+    let record = std::fs::read_to_string(pol.join("config.toml")).unwrap();
+    assert!(record.contains("learning_rate = 0.0005") && !record.contains("reward_timing"), "{record}");
+    let (mean, std) = true_return(&stdout);
+    let returns: Vec<f64> = std::fs::read_to_string(pol.join("test_returns.csv"))
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(1).unwrap().parse().unwrap())
+        .collect();
+    assert_eq!(returns.len(), 3);
+    assert!((returns.iter().sum::<f64>() / 3.0 - mean).abs() < 0.051, "{returns:?} vs {mean}");
+    // The saved policy, tested again with the same seed (the recorded one by default): the same return.
+    let again = ok(&ptrank(&["evaluate-policy", "--policy", s(&pol), "--env", "pendulum", "--episodes", "3"]));
+    assert_eq!(true_return(&again), (mean, std), "{again}");
+    let other =
+        ok(&ptrank(&["evaluate-policy", "--policy", s(&pol), "--env", "pendulum", "--episodes", "3", "--seed", "5"]));
+    assert_ne!(true_return(&other), (mean, std));
+    // The folder's config.toml as --config repeats the run bit for bit.
+    let again_dir = dir.path().join("again");
+    let cfg = pol.join("config.toml");
+    let rerun = ok(&ptrank(&[&["train-policy"][..], &args, &["--config", s(&cfg), "--out", s(&again_dir)]].concat()));
+    assert_eq!(true_return(&rerun), (mean, std));
+    assert_eq!(
+        std::fs::read_to_string(again_dir.join("curves.csv")).unwrap(),
+        std::fs::read_to_string(pol.join("curves.csv")).unwrap()
+    );
+    // Another task is refused by name; so are reward settings on the true reward.
+    let bad = ptrank(&["evaluate-policy", "--policy", s(&pol), "--env", "acrobot"]);
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("trained on pendulum"));
+    let cfg = dir.path().join("ppo.toml");
+    std::fs::write(&cfg, "reward_timing = \"s_next\"\n").unwrap();
+    let out2 = dir.path().join("p2");
+    let bad = ptrank(&[&["train-policy"][..], &args, &["--config", s(&cfg), "--out", s(&out2)]].concat());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("reward_timing applies to a learned reward"));
+    assert!(!out2.exists());
+}
+
+#[test]
+fn train_policy_on_a_fitted_reward_and_refuses_one_of_another_task() {
+    let dir = tempfile::tempdir().unwrap();
+    let demos = dir.path().join("demos.npz");
+    ok(&ptrank(&[
+        "simulate",
+        "demos",
+        "--env",
+        "pendulum",
+        "--count",
+        "3",
+        "--expert-steps",
+        "2048",
+        "--out",
+        s(&demos),
+    ]));
+    let cfg = dir.path().join("ml.toml");
+    std::fs::write(&cfg, "steps = 20\n[pairs]\nscheme = \"forward\"\n[mlp]\noutput = \"relu-norm\"\n").unwrap();
+    let model = dir.path().join("model");
+    ok(&ptrank(&["fit", "--learner", "ml-ptr", "--demos", s(&demos), "--config", s(&cfg), "--out", s(&model)]));
+    let saved = std::fs::read_to_string(model.join("config.toml")).unwrap();
+    assert!(saved.contains("steps = 20") && saved.contains("relu-norm") && saved.contains("forward"), "{saved}");
+    let pol = dir.path().join("policy");
+    let stdout = ok(&ptrank(&[
+        "train-policy",
+        "--env",
+        "pendulum",
+        "--reward",
+        s(&model),
+        "--steps",
+        "2048",
+        "--episodes",
+        "2",
+        "--out",
+        s(&pol),
+    ]));
+    assert!(true_return(&stdout).0.is_finite());
+    // The learned return is logged beside the true one.
+    let curves = std::fs::read_to_string(pol.join("curves.csv")).unwrap();
+    let row = curves.lines().nth(1).unwrap();
+    assert_eq!(row.split(',').filter(|f| !f.is_empty()).count(), 3, "{curves}");
+    assert!(std::fs::read_to_string(pol.join("config.toml")).unwrap().contains("reward_timing = \"s_t\""));
+    // A Pendulum reward (3 observation values) does not fit Acrobot (6).
+    let bad = ptrank(&["train-policy", "--env", "acrobot", "--reward", s(&model), "--out", s(&dir.path().join("p2"))]);
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(!bad.status.success() && err.contains("shape [3]") && err.contains("Acrobot-v1"), "{err}");
+}

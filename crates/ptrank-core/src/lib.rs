@@ -33,7 +33,7 @@ pub mod traits;
 pub mod trajectory;
 
 pub use error::{Error, Result};
-pub use pairs::{Comparison, Comparisons, PairSampler, RowComparison};
+pub use pairs::{Comparison, Comparisons, PairSampler, PairScheme, RowComparison};
 pub use traits::{Control, Observer, Progress, RewardLearner, RewardModel, Silent, UncertainReward};
 pub use trajectory::{Demonstrations, Trajectory};
 

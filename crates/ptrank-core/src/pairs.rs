@@ -160,13 +160,34 @@ pub(crate) fn csv_error(path: &Path, e: csv::Error) -> Error {
     }
 }
 
+/// How a comparison's two frames are drawn.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PairScheme {
+    /// Two frames of one demonstration uniformly among the pairs the gap and tie policy admit,
+    /// demonstrations given their share of `count` (`balanced`).
+    #[default]
+    Uniform,
+    /// The PTR authors' control-task trainer (the PTR_RL code behind the paper's Table 3): for
+    /// each comparison a demonstration uniformly at random (with replacement), then
+    /// `t1 ~ U[0, T − 3]` and `t2 ~ U[t1, T − 2]` over its `T` frames — ties possible, the last
+    /// frame (an episode's final observation) never drawn, pairs near the start more likely
+    /// than under `uniform`. `min_gap`, `allow_ties` and `balanced` do not apply and must keep
+    /// their defaults.
+    Forward,
+}
+
 /// Draws temporal comparisons from demonstrations, seeded.
 ///
-/// Each comparison picks two frames of one demonstration uniformly at random, subject to the
-/// gap and tie policy, and orders them so `t1 ≤ t2` with label `g = 1` (paper eq. for `g`).
+/// With the default [`PairScheme::Uniform`] each comparison picks two frames of one
+/// demonstration uniformly at random, subject to the gap and tie policy, and orders them so
+/// `t1 ≤ t2` with label `g = 1` (paper eq. for `g`); [`PairScheme::Forward`] is the authors'
+/// control-task draw.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PairSampler {
+    /// How the two frames are drawn.
+    pub scheme: PairScheme,
     /// Total number of comparisons; `None` draws 10 per frame (the paper's ultrasound set used
     /// ~50 000 pairs for ~5 000 images). `pairs` in model folders written before the rename.
     #[serde(alias = "pairs")]
@@ -184,7 +205,7 @@ pub struct PairSampler {
 
 impl Default for PairSampler {
     fn default() -> Self {
-        Self { count: None, min_gap: 1, allow_ties: false, swapped: false, balanced: true }
+        Self { scheme: PairScheme::Uniform, count: None, min_gap: 1, allow_ties: false, swapped: false, balanced: true }
     }
 }
 
@@ -202,12 +223,27 @@ impl PairSampler {
         if lengths.is_empty() {
             return Err(Error::InvalidData("no demonstrations to draw comparisons from".into()));
         }
-        let gap = self.effective_gap();
-        for (i, &t) in lengths.iter().enumerate() {
-            if gap >= t {
-                return Err(Error::InvalidConfig(format!(
-                    "minimum gap {gap} cannot be met in demonstration {i}, which has {t} frames"
+        if self.scheme == PairScheme::Forward {
+            let d = PairSampler::default();
+            if self.min_gap != d.min_gap || self.allow_ties != d.allow_ties || self.balanced != d.balanced {
+                return Err(Error::InvalidConfig(
+                    "[pairs] min_gap, allow_ties and balanced do not apply to scheme = \"forward\" (it draws t2 ≥ t1, ties included, from a random demonstration); leave them out"
+                        .into(),
+                ));
+            }
+            if let Some((i, t)) = lengths.iter().enumerate().find(|(_, t)| **t < 3) {
+                return Err(Error::InvalidData(format!(
+                    "scheme = \"forward\" needs at least 3 frames per demonstration; demonstration {i} has {t}"
                 )));
+            }
+        } else {
+            let gap = self.effective_gap();
+            for (i, &t) in lengths.iter().enumerate() {
+                if gap >= t {
+                    return Err(Error::InvalidConfig(format!(
+                        "minimum gap {gap} cannot be met in demonstration {i}, which has {t} frames"
+                    )));
+                }
             }
         }
         let Some(frames) = lengths.iter().try_fold(0usize, |acc, &t| acc.checked_add(t)) else {
@@ -267,6 +303,9 @@ impl PairSampler {
     /// makes from demonstrations of the same lengths, without needing their frames).
     pub fn sample_lengths(&self, lengths: &[usize], rng: &mut dyn Rng) -> Result<Vec<Comparison>> {
         self.validate_lengths(lengths)?;
+        if self.scheme == PairScheme::Forward {
+            return Ok(self.sample_forward(lengths, rng));
+        }
         let gap = self.effective_gap();
         let mut list = Vec::new();
         for (demo, (&t, count)) in lengths.iter().zip(self.counts(lengths)).enumerate() {
@@ -290,6 +329,26 @@ impl PairSampler {
             }
         }
         Ok(list)
+    }
+}
+
+impl PairSampler {
+    /// [`PairScheme::Forward`]'s draws (settings checked).
+    fn sample_forward(&self, lengths: &[usize], rng: &mut dyn Rng) -> Vec<Comparison> {
+        let frames: usize = lengths.iter().sum();
+        let total = self.count.unwrap_or(10 * frames);
+        let mut list = Vec::with_capacity(total * (1 + usize::from(self.swapped)));
+        for _ in 0..total {
+            let demo = rng.random_range(0..lengths.len());
+            let t = lengths[demo];
+            let t1 = rng.random_range(0..t - 2);
+            let t2 = rng.random_range(t1..t - 1);
+            list.push(Comparison { demo, t1, t2, g: true });
+            if self.swapped {
+                list.push(Comparison { demo, t1: t2, t2: t1, g: false });
+            }
+        }
+        list
     }
 }
 
@@ -383,6 +442,32 @@ mod tests {
         assert_ne!(s.sample(&d, &mut rng_from_seed(5)).unwrap(), s.sample(&d, &mut rng_from_seed(6)).unwrap());
         assert!(PairSampler { count: Some(0), ..Default::default() }.validate(&d).is_err());
         assert!(PairSampler { min_gap: 15, ..Default::default() }.validate(&d).is_err());
+    }
+
+    #[test]
+    fn forward_scheme_draws_the_authors_pairs() {
+        let d = demos(&[6, 4]);
+        let s = PairSampler { scheme: PairScheme::Forward, count: Some(4000), ..Default::default() };
+        let c = s.sample(&d, &mut rng_from_seed(7)).unwrap();
+        assert_eq!(c.len(), 4000);
+        // t1 ∈ [0, T − 3], t2 ∈ [t1, T − 2]: ties happen, the last frame never appears.
+        assert!(c.iter().all(|c| c.g && c.t1 <= c.t2 && c.t1 + 3 <= d.trajectories()[c.demo].len()));
+        assert!(c.iter().all(|c| c.t2 + 2 <= d.trajectories()[c.demo].len()));
+        assert!(c.iter().any(|c| c.t1 == c.t2));
+        // Demonstrations drawn uniformly whatever their length; (t1, t2) = (0, 0) has
+        // probability 1/(T−2) · 1/(T−1) = 1/20 in the 6-frame one.
+        let first = c.iter().filter(|c| c.demo == 0).count();
+        assert!((1800..2200).contains(&first), "{first}");
+        let zero = c.iter().filter(|c| c.demo == 0 && c.t1 == 0 && c.t2 == 0).count() as f64 / first as f64;
+        assert!((zero - 0.05).abs() < 0.02, "{zero}");
+        // Settings it does not use are refused, and too-short demonstrations named.
+        let bad = PairSampler { allow_ties: true, ..s.clone() };
+        assert!(bad.validate(&d).unwrap_err().to_string().contains("do not apply"));
+        let e = s.validate(&demos(&[5, 2])).unwrap_err().to_string();
+        assert!(e.contains("demonstration 1 has 2"), "{e}");
+        // Config spelling.
+        let t: PairSampler = serde_json::from_str(r#"{"scheme": "forward", "count": 5}"#).unwrap();
+        assert_eq!(t.scheme, PairScheme::Forward);
     }
 
     #[test]

@@ -10,20 +10,26 @@
 //! are independent and run side by side (rayon); each is seeded, so the results do not depend on
 //! the number of threads.
 
+pub mod policy;
+pub mod probe;
 pub mod report;
 
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use ndarray::{Array1, Array2};
-use ptrank_core::{Demonstrations, RewardLearner, Silent, Trajectory, rng_from_seed};
+use ptrank_core::{Demonstrations, PairSampler, PairScheme, RewardLearner, Silent, Trajectory, rng_from_seed};
 use ptrank_envs::control::{self, ActionSpace, ControlEnv};
 use ptrank_learn::MlPtrConfig;
+use ptrank_nn::MlpOutput;
 use ptrank_rl::adversarial::{AdversarialConfig, AdversarialKind, AdversarialTrainer};
-use ptrank_rl::ppo::{LearnLog, NormalizedReward, Ppo, PpoConfig, StateReward};
+use ptrank_rl::ppo::{LearnLog, Ppo, PpoConfig};
 use ptrank_rl::{ControlEpisode, record_episodes};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
+
+pub use policy::{PolicyConfig, PolicyReward, RewardOutput, TrainedPolicy, train_policy};
+pub use probe::{PendulumProbe, pendulum_probe};
 
 /// The control tasks of Table 3.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -185,17 +191,6 @@ fn mujoco_env(task: ControlTask) -> Result<Box<dyn ControlEnv>> {
     )
 }
 
-/// How the ML-PTR reward is given to PPO.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum RewardOutput {
-    /// The net's output as it is (the paper's RewardNet table).
-    Raw,
-    /// Standardised by the running mean and variance of the rewards given so far (the PTR
-    /// author's published variant; imitation's `NormalizedRewardNet`).
-    Normalized,
-}
-
 /// A method of Table 3.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -232,8 +227,7 @@ pub struct ControlStudy {
     /// Record the expert's sampled actions (imitation's `rollout` default) rather than its
     /// deterministic ones.
     pub sample_demos: bool,
-    /// PPO on each learned reward, and GAIL's/AIRL's generator (`total_timesteps`: the paper's
-    /// 500 000).
+    /// GAIL's and AIRL's generator (`total_timesteps`: the paper's 500 000).
     pub agent: PpoConfig,
     /// Seeds per method (the paper: 3).
     pub seeds: usize,
@@ -243,8 +237,8 @@ pub struct ControlStudy {
     pub methods: Vec<ControlMethod>,
     /// ML-PTR's reward learning (the paper's RewardNet; its state settings apply).
     pub ml_ptr: MlPtrConfig,
-    /// How the ML-PTR reward reaches PPO.
-    pub ml_ptr_output: RewardOutput,
+    /// PPO on the ML-PTR reward (`ptrank train-policy`'s settings).
+    pub ml_ptr_policy: PolicyConfig,
     /// GAIL and AIRL.
     pub adversarial: AdversarialConfig,
 }
@@ -254,11 +248,6 @@ impl ControlStudy {
     pub fn new(task: ControlTask) -> Self {
         let expert = PpoConfig { total_timesteps: task.default_expert_steps(), ..PpoConfig::default() };
         let agent = PpoConfig { total_timesteps: 500_000, ..PpoConfig::default() };
-        let mut ml_ptr = MlPtrConfig::default();
-        // The paper gives no pair count for these tasks; the sampler's default (10 per frame,
-        // 2·10⁵ for 100 Pendulum episodes) makes 1000 epochs take most of an hour on two cores.
-        // 20 000 comparisons (one per frame) train in minutes.
-        ml_ptr.pairs.count = Some(20_000);
         Self {
             task,
             expert,
@@ -268,10 +257,38 @@ impl ControlStudy {
             seeds: 3,
             test_episodes: 100,
             methods: vec![ControlMethod::MlPtr, ControlMethod::Gail, ControlMethod::Airl],
-            ml_ptr,
-            ml_ptr_output: RewardOutput::Normalized,
+            ml_ptr: Self::author_ml_ptr(),
+            ml_ptr_policy: PolicyConfig::for_task(task),
             adversarial: AdversarialConfig::default(),
         }
+    }
+
+    /// The PTR authors' reward training for Table 3 (PTR_RL): 1000 AdamW steps (lr 1e-4) on
+    /// fresh batches of 64 comparisons drawn by [`PairScheme::Forward`], through the RewardNet
+    /// with the `relu-norm` output head.
+    pub fn author_ml_ptr() -> MlPtrConfig {
+        let mut c = MlPtrConfig {
+            pairs: PairSampler { scheme: PairScheme::Forward, ..PairSampler::default() },
+            steps: Some(1000),
+            ..MlPtrConfig::default()
+        };
+        c.mlp.output = MlpOutput::ReluNorm;
+        c
+    }
+
+    /// The first round's ML-PTR training (kept reachable by config): 1000 epochs over 20 000
+    /// fixed uniform comparisons (≈ 313 000 steps), a linear output, PPO with SB3's defaults and
+    /// observation normalisation, rewards `R(s_{t+1})` standardised on PPO's rollouts.
+    pub fn first_round(task: ControlTask) -> Self {
+        let mut s = Self::new(task);
+        s.ml_ptr = MlPtrConfig::default();
+        s.ml_ptr.pairs.count = Some(20_000);
+        s.ml_ptr_policy = PolicyConfig {
+            ppo: PpoConfig { total_timesteps: 500_000, ..PpoConfig::default() },
+            reward_timing: ptrank_rl::ppo::RewardTiming::NextState,
+            reward_output: RewardOutput::Normalized,
+        };
+        s
     }
 
     /// A CI-sized study: a barely trained expert, a few short demonstrations, two rollouts per
@@ -281,10 +298,10 @@ impl ControlStudy {
         s.expert.total_timesteps = 4096;
         s.demos = 4;
         s.agent.total_timesteps = 4096;
+        s.ml_ptr_policy.ppo.total_timesteps = 4096;
         s.seeds = 2;
         s.test_episodes = 2;
-        s.ml_ptr.states.epochs = 3;
-        s.ml_ptr.pairs.count = Some(2000);
+        s.ml_ptr.steps = Some(20);
         // Short MuJoCo episodes of an untrained expert can hold fewer than 128 transitions.
         s.adversarial.demo_batch_size = 32;
         s
@@ -294,6 +311,7 @@ impl ControlStudy {
     pub fn validate(&self) -> Result<()> {
         self.expert.validate().context("[expert]")?;
         self.agent.validate().context("[agent]")?;
+        self.ml_ptr_policy.validate().context("[ml_ptr_policy]")?;
         if self.demos == 0 || self.seeds == 0 || self.test_episodes == 0 {
             bail!("demos, seeds and test_episodes must be at least 1");
         }
@@ -320,6 +338,11 @@ pub struct MethodRun {
     pub curve: Vec<(u64, f64)>,
     /// Wall time of the run (reward learning and PPO).
     pub seconds: f64,
+    /// ML-PTR on Pendulum: what the learned reward prefers.
+    pub probe: Option<PendulumProbe>,
+    /// ML-PTR: the `relu-norm` head died in training (the reward is the same on every
+    /// demonstrated state, so PPO learned from a constant).
+    pub dead_head: bool,
 }
 
 impl MethodRun {
@@ -338,22 +361,13 @@ pub struct ControlResults {
     pub episodes: Vec<ControlEpisode>,
     /// Every method × seed.
     pub runs: Vec<MethodRun>,
+    /// The expert policy (saved as `expert/` in the output folder).
+    pub expert_policy: std::sync::Arc<Ppo>,
 }
 
 /// `(steps, mean of the last 10 finished training episodes' true returns)` after each rollout.
 pub fn learning_curve(log: &LearnLog) -> Vec<(u64, f64)> {
-    let mut out = Vec::with_capacity(log.updates.len());
-    let mut k = 0;
-    for u in &log.updates {
-        while k < log.episodes.len() && log.episodes[k].timestep <= u.timestep {
-            k += 1;
-        }
-        if k > 0 {
-            let recent = &log.episodes[k.saturating_sub(10)..k];
-            out.push((u.timestep, recent.iter().map(|e| e.true_return).sum::<f64>() / recent.len() as f64));
-        }
-    }
-    out
+    policy::curve_of(log, |e| Some(e.true_return))
 }
 
 /// The expert's episodes as ptrank demonstrations: each episode's `T + 1` observations are the
@@ -405,26 +419,31 @@ fn run_method(
 ) -> Result<MethodRun> {
     let start = Instant::now();
     let s = stage_seed(seed, method.label(), k);
+    if method == ControlMethod::MlPtr {
+        let model = study.ml_ptr.fit(demos, &mut rng_from_seed(s)).context("ML-PTR reward learning")?;
+        let probe = if study.task == ControlTask::Pendulum { Some(pendulum_probe(&model)?) } else { None };
+        let dead_head = model.is_dead_relu_head(demos.stacked_obs().view());
+        let reward = PolicyReward::Learned { model: &model, obs_shape: model.obs_shape() };
+        let t = train_policy(study.task, reward, &study.ml_ptr_policy, s, study.test_episodes, &mut Silent)?;
+        let (mean, std) = t.test_mean_std();
+        return Ok(MethodRun {
+            method: Some(method),
+            seed: k,
+            mean,
+            std,
+            curve: learning_curve(&t.log),
+            seconds: start.elapsed().as_secs_f64(),
+            probe,
+            dead_head,
+        });
+    }
     let envs = envs(study.task, study.agent.n_envs)?;
     let (dim, space): (usize, ActionSpace) = (envs[0].obs_dim(), envs[0].action_space());
     let mut ppo = Ppo::new(study.agent.clone(), dim, space.clone(), s)?;
-    let log = match method {
-        ControlMethod::MlPtr => {
-            let model = study.ml_ptr.fit(demos, &mut rng_from_seed(s)).context("ML-PTR reward learning")?;
-            match study.ml_ptr_output {
-                RewardOutput::Raw => ppo.learn_with(envs, Some(&mut StateReward(&model)), &mut Silent)?,
-                RewardOutput::Normalized => {
-                    ppo.learn_with(envs, Some(&mut NormalizedReward::new(&model)), &mut Silent)?
-                }
-            }
-        }
-        ControlMethod::Gail | ControlMethod::Airl => {
-            let kind = if method == ControlMethod::Gail { AdversarialKind::Gail } else { AdversarialKind::Airl };
-            let mut trainer =
-                AdversarialTrainer::new(study.adversarial.clone(), kind, dim, space, episodes, study.agent.gamma, s)?;
-            trainer.train(&mut ppo, envs, &mut Silent)?.0
-        }
-    };
+    let kind = if method == ControlMethod::Gail { AdversarialKind::Gail } else { AdversarialKind::Airl };
+    let mut trainer =
+        AdversarialTrainer::new(study.adversarial.clone(), kind, dim, space, episodes, study.agent.gamma, s)?;
+    let log = trainer.train(&mut ppo, envs, &mut Silent)?.0;
     let mut env = study.task.make_env()?;
     let (mean, std) = ppo.evaluate(env.as_mut(), study.test_episodes, stage_seed(seed, "test", k))?;
     Ok(MethodRun {
@@ -434,15 +453,44 @@ fn run_method(
         std,
         curve: learning_curve(&log),
         seconds: start.elapsed().as_secs_f64(),
+        probe: None,
+        dead_head: false,
     })
 }
 
 /// Runs the study; `say` gets one line per stage.
 pub fn run_control(study: &ControlStudy, seed: u64, say: &(dyn Fn(&str) + Sync)) -> Result<ControlResults> {
+    run_control_with(study, seed, None, say)
+}
+
+/// [`run_control`] with a given expert (e.g. the `expert/` of an earlier run: the same
+/// demonstrations for a study that changes only what follows them) instead of training one.
+pub fn run_control_with(
+    study: &ControlStudy,
+    seed: u64,
+    expert: Option<Ppo>,
+    say: &(dyn Fn(&str) + Sync),
+) -> Result<ControlResults> {
     study.validate()?;
-    say(&format!("training the PPO expert on {} for {} steps", study.task.gym_id(), study.expert.total_timesteps));
     let start = Instant::now();
-    let (expert, log) = train_expert(study, stage_seed(seed, "expert", 0))?;
+    let (expert, log) = match expert {
+        Some(e) => {
+            let env = study.task.make_env()?;
+            if e.obs_dim() != env.obs_dim() || e.action_space() != &env.action_space() {
+                bail!("the given expert was not trained on {}", study.task.gym_id());
+            }
+            say("using the given expert");
+            (e, LearnLog { episodes: Vec::new(), updates: Vec::new(), timesteps: 0, stopped_early: false })
+        }
+        None => {
+            say(&format!(
+                "training the PPO expert on {} for {} steps",
+                study.task.gym_id(),
+                study.expert.total_timesteps
+            ));
+            train_expert(study, stage_seed(seed, "expert", 0))?
+        }
+    };
     let mut env = study.task.make_env()?;
     let (mean, std) = expert.evaluate(env.as_mut(), study.test_episodes, stage_seed(seed, "test", 0))?;
     let expert_run = MethodRun {
@@ -452,6 +500,8 @@ pub fn run_control(study: &ControlStudy, seed: u64, say: &(dyn Fn(&str) + Sync))
         std,
         curve: learning_curve(&log),
         seconds: start.elapsed().as_secs_f64(),
+        probe: None,
+        dead_head: false,
     };
     say(&format!("expert: {mean:.1} ± {std:.1} over {} test episodes", study.test_episodes));
     let episodes = record_demos(study, &expert, study.demos, stage_seed(seed, "demos", 0))?;
@@ -474,10 +524,19 @@ pub fn run_control(study: &ControlStudy, seed: u64, say: &(dyn Fn(&str) + Sync))
         .map(|&(m, k)| {
             let r = run_method(study, m, k, seed, &episodes, &demos).with_context(|| format!("{} seed {k}", m.label()));
             if let Ok(r) = &r {
-                say(&format!("{} seed {k}: {:.1} ± {:.1} ({:.0} s)", m.label(), r.mean, r.std, r.seconds));
+                let probe = r.probe.as_ref().map_or(String::new(), |p| {
+                    format!(
+                        "; reward upright {:.2}, spinning {:.2}, margin {:+.2}",
+                        p.upright_still,
+                        p.spin,
+                        p.balance_margin()
+                    )
+                });
+                let dead = if r.dead_head { "; the relu-norm head died: the reward is constant" } else { "" };
+                say(&format!("{} seed {k}: {:.1} ± {:.1} ({:.0} s){probe}{dead}", m.label(), r.mean, r.std, r.seconds));
             }
             r
         })
         .collect::<Result<Vec<_>>>()?;
-    Ok(ControlResults { expert: expert_run, episodes, runs })
+    Ok(ControlResults { expert: expert_run, episodes, runs, expert_policy: std::sync::Arc::new(expert) })
 }

@@ -6,6 +6,7 @@ use ptrank_core::io::{ReadOptions, read_demonstrations};
 use ptrank_envs::control::ActionSpace;
 use ptrank_experiments::control::{
     ControlMethod, ControlStudy, ControlTask, MethodRun, learning_curve, record_demos, report, run_control,
+    run_control_with,
 };
 use ptrank_rl::Ppo;
 
@@ -117,6 +118,15 @@ fn quick_acrobot_study_runs_end_to_end_and_reruns_bit_equal() {
     let text = std::fs::read_to_string(out.join("config.toml")).unwrap();
     let back: ControlStudy = toml::from_str(&text).unwrap();
     assert_eq!(back, study);
+    // The saved expert, given back, records the same demonstrations and the methods learn the same.
+    let expert = Ppo::load(&out.join("expert")).unwrap();
+    let c = run_control_with(&study, 3, Some(expert), &quiet).unwrap();
+    assert_eq!(c.episodes, a.episodes);
+    assert_eq!(a.runs.iter().map(untimed).collect::<Vec<_>>(), c.runs.iter().map(untimed).collect::<Vec<_>>());
+    assert_eq!((c.expert.mean, c.expert.std), (a.expert.mean, a.expert.std));
+    assert!(c.expert.curve.is_empty(), "a given expert has no training curve");
+    let pendulum = Ppo::new(study.expert.clone(), 3, ptrank_envs::control::pendulum().action_space(), 0).unwrap();
+    assert!(run_control_with(&study, 3, Some(pendulum), &quiet).is_err());
     // Demonstrations follow their seed: the same seed records the same episodes, another seed
     // other start states.
     let agent =

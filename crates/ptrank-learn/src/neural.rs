@@ -120,7 +120,8 @@ impl Resolve for MlPtrConfig {
             }
             apply_training(&mut self.images, o);
             self.vae.validate()?;
-            self.images.validate()
+            self.images.validate()?;
+            self.schedule(true, data.comparisons.is_some()).map(|_| ())
         } else {
             let why = "the demonstrations are state vectors, which train the RewardNet ([states], [mlp])";
             refuse_unused(&self.images, &d.images, "images", why)?;
@@ -133,7 +134,8 @@ impl Resolve for MlPtrConfig {
             }
             apply_training(&mut self.states, o);
             self.mlp.validate()?;
-            self.states.validate()
+            self.states.validate()?;
+            self.schedule(false, data.comparisons.is_some()).map(|_| ())
         }
     }
 }
@@ -183,7 +185,24 @@ fn neural_fitted(model: NeuralModel, config_toml: String, demos: &Demonstrations
             None => "stopped early (no --checkpoint was given, so this run cannot be resumed)".into(),
         });
     }
-    Fitted { model: model.into(), config_toml, summary, notes: Vec::new(), stopped_early: r.stopped_early }
+    let mut notes = Vec::new();
+    if model.is_dead_relu_head(demos.stacked_obs().view()) {
+        notes.push(
+            "the relu-norm head's ReLU is 0 on every demonstrated state (a dead output unit): the reward is constant; \
+             fit again with another --seed, or use [mlp] output = \"linear\""
+                .to_string(),
+        );
+    }
+    Fitted { model: model.into(), config_toml, summary, notes, stopped_early: r.stopped_early }
+}
+
+impl NeuralModel {
+    /// A `relu-norm` state net whose output is the same on every row of `obs` (its ReLU is 0
+    /// everywhere there: the head died in training and the reward carries no ranking).
+    pub fn is_dead_relu_head(&self, obs: ArrayView2<'_, f32>) -> bool {
+        matches!(&self.net, NeuralNet::States(_, mlp) if mlp.output == ptrank_nn::MlpOutput::ReluNorm)
+            && self.reward_batch(obs).is_ok_and(|r| r.iter().all(|v| *v == r[0]))
+    }
 }
 
 /// Resolves `C`, trains with `train` on a stream seeded by `seed`, and reports.
@@ -312,10 +331,14 @@ pub fn image_train_default() -> TrainConfig {
     }
 }
 
-/// A `[states]`/`[images]`/`[train]` section whose missing keys take the defaults of that
-/// section (they differ between state and image training, so `TrainConfig` has no serde default
-/// of its own). Unknown keys are still refused.
-fn section_over<'de, D: serde::Deserializer<'de>>(d: D, default: TrainConfig) -> Result<TrainConfig, D::Error> {
+/// A config section whose missing keys take `default` rather than the type's own defaults:
+/// `[states]`/`[images]`/`[train]` (state and image training differ, so `TrainConfig` has no
+/// serde default of its own), or a PPO section whose defaults depend on what it trains. Unknown
+/// keys are still refused by the type.
+pub fn section_over<'de, D: serde::Deserializer<'de>, T: Serialize + serde::de::DeserializeOwned>(
+    d: D,
+    default: T,
+) -> Result<T, D::Error> {
     use serde::de::Error as _;
     let given = toml::Table::deserialize(d)?;
     let mut merged = toml::Table::try_from(&default).map_err(D::Error::custom)?;
@@ -348,11 +371,17 @@ pub struct MlPtrConfig {
     pub mlp: RewardMlpConfig,
     /// The image encoder and reward head.
     pub vae: ConvVaeConfig,
+    /// Train for exactly this many optimiser steps, each on a batch of freshly drawn
+    /// comparisons (`[states]`/`[images]` `batch` of them), instead of `epochs` passes over a
+    /// fixed `[pairs] count`: the PTR authors' control-task trainer (1000 steps of 64 pairs).
+    /// Every comparison is seen once; `[pairs] count`, `epochs` and `--comparisons` do not apply.
+    pub steps: Option<u64>,
 }
 
 impl Default for MlPtrConfig {
     fn default() -> Self {
         Self {
+            steps: None,
             pairs: PairSampler::default(),
             states: state_train_default(),
             images: image_train_default(),
@@ -464,6 +493,45 @@ fn images_of(demos: &Demonstrations, vae: &ConvVaeConfig) -> Result<ImageSet> {
 }
 
 impl MlPtrConfig {
+    /// The comparisons to draw and the training settings (the `[images]` section on image
+    /// frames, else `[states]`): as given, or for [`MlPtrConfig::steps`] fresh batches,
+    /// `steps × batch` comparisons visited once.
+    pub fn schedule(&self, images: bool, given_comparisons: bool) -> Result<(PairSampler, TrainConfig)> {
+        let (train, default_epochs) = if images {
+            (&self.images, image_train_default().epochs)
+        } else {
+            (&self.states, state_train_default().epochs)
+        };
+        let Some(steps) = self.steps else {
+            return Ok((self.pairs.clone(), train.clone()));
+        };
+        if steps == 0 {
+            return Err(Error::InvalidConfig("steps must be at least 1".into()));
+        }
+        if given_comparisons {
+            return Err(Error::InvalidConfig(
+                "steps draws fresh comparisons for every batch; it cannot train on --comparisons (leave steps out to use them)"
+                    .into(),
+            ));
+        }
+        if self.pairs.count.is_some() {
+            return Err(Error::InvalidConfig(
+                "[pairs] count does not apply with steps (steps × batch comparisons are drawn); leave one out".into(),
+            ));
+        }
+        if train.epochs != default_epochs {
+            return Err(Error::InvalidConfig(format!(
+                "epochs = {} does not apply with steps = {steps} (each comparison is seen once); leave one out",
+                train.epochs
+            )));
+        }
+        let count = usize::try_from(steps)
+            .ok()
+            .and_then(|s| s.checked_mul(train.batch))
+            .ok_or_else(|| Error::InvalidConfig(format!("steps = {steps} × batch {} is too many", train.batch)))?;
+        Ok((PairSampler { count: Some(count), ..self.pairs.clone() }, TrainConfig { epochs: 1, ..train.clone() }))
+    }
+
     /// Fits on `comparisons` (or sampled ones) with checkpoints and progress.
     pub fn fit_run(
         &self,
@@ -472,17 +540,19 @@ impl MlPtrConfig {
         rng: &mut dyn Rng,
         run: &mut Run<'_>,
     ) -> Result<NeuralModel> {
-        let comparisons = comparisons_for(&self.pairs, demos, comparisons, rng)?;
+        let images = is_image_shape(demos.obs_shape());
+        let (sampler, train) = self.schedule(images, comparisons.is_some())?;
+        let comparisons = comparisons_for(&sampler, demos, comparisons, rng)?;
         let pairs = row_comparisons(demos, &comparisons);
         let seed = rng.next_u64();
         let device = run.training_device()?;
         let start = Instant::now();
         let frames = demos.total_frames();
-        let (net, report) = if is_image_shape(demos.obs_shape()) {
+        let (net, report) = if images {
             let images = images_of(demos, &self.vae)?;
             let objective = ImagePairs { images, pairs, ranking_weight: 1.0, seed, reward_on_mean: true, joint: false };
             let net = params::seeded(seed, &device, |d| ImageRewardNet::new(&self.vae, false, d));
-            let t = run.train(&objective, net, &self.images, seed)?;
+            let t = run.train(&objective, net, &train, seed)?;
             let r = report(&t, frames, objective.pairs.len(), start);
             (NeuralNet::Images(to_cpu(&t.net)?, self.vae.clone()), r)
         } else {
@@ -490,7 +560,7 @@ impl MlPtrConfig {
             let dim = states.dim();
             let objective = StatePairs { states, pairs };
             let net = params::seeded(seed, &device, |d| RewardMlp::new(dim, &self.mlp, d));
-            let t = run.train(&objective, net, &self.states, seed)?;
+            let t = run.train(&objective, net, &train, seed)?;
             let r = report(&t, frames, objective.pairs.len(), start);
             (NeuralNet::States(to_cpu(&t.net)?, self.mlp.clone()), r)
         };
@@ -809,6 +879,41 @@ impl RewardModel for NeuralModel {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use ptrank_core::{PairScheme, Trajectory};
+
+    fn ramps(n: usize, t: usize) -> Demonstrations {
+        let trajs = (0..n)
+            .map(|k| {
+                let obs = Array2::from_shape_fn((t, 2), |(i, j)| (i as f32 + k as f32) * (j as f32 + 1.0) * 0.1);
+                Trajectory::from_states(obs).expect("states")
+            })
+            .collect();
+        Demonstrations::new(trajs).expect("demos")
+    }
+
+    #[test]
+    fn fresh_batch_training_takes_exactly_the_asked_steps() {
+        let demos = ramps(3, 12);
+        let mut c = MlPtrConfig { steps: Some(7), ..MlPtrConfig::default() };
+        c.states.batch = 16;
+        c.pairs.scheme = PairScheme::Forward;
+        let m = c.fit(&demos, &mut rng_from_seed(1)).expect("fit");
+        let r = m.report();
+        assert_eq!((r.steps, r.total_steps, r.items), (7, 7, 7 * 16));
+        // The same seed gives the same net.
+        let again = c.fit(&demos, &mut rng_from_seed(1)).expect("fit");
+        let x = demos.stacked_obs();
+        assert_eq!(m.reward_batch(x.view()).expect("r"), again.reward_batch(x.view()).expect("r"));
+        // Settings that steps replaces are refused by name.
+        let with_count = MlPtrConfig { pairs: PairSampler { count: Some(5), ..c.pairs.clone() }, ..c.clone() };
+        assert!(with_count.fit(&demos, &mut rng_from_seed(1)).unwrap_err().to_string().contains("[pairs] count"));
+        let mut with_epochs = c.clone();
+        with_epochs.states.epochs = 3;
+        assert!(with_epochs.fit(&demos, &mut rng_from_seed(1)).unwrap_err().to_string().contains("epochs = 3"));
+        let given = c.pairs.sample(&demos, &mut rng_from_seed(2)).expect("pairs");
+        let e = c.fit_run(&demos, Some(&given), &mut rng_from_seed(1), &mut Run::silent()).unwrap_err();
+        assert!(e.to_string().contains("--comparisons"), "{e}");
+    }
 
     #[test]
     fn partial_training_sections_keep_their_own_defaults() {

@@ -157,10 +157,12 @@ pub fn trex_from_files(m: &Manifest, mut store: ArrayStore, dir: &Path) -> Resul
 
 /// T-REX settings.
 ///
-/// The network and training follow the PTR paper's Table 5 for its T-REX comparisons (two
-/// hidden layers of 32, AdamW at 1e-4, batch 64, 1000 epochs); the number of snippet pairs and
-/// their lengths are ours, sized for short grid-world demonstrations (T-REX's own Atari
-/// setting draws 6000 pairs of 50–100 frames, longer than our demonstrations).
+/// The PTR paper gives no network or training settings for its T-REX comparisons. Ours borrow
+/// the paper's RewardNet recipe (appendix Table 5, the Gym environments' ML-PTR net: two hidden
+/// layers of 32, AdamW at 1e-4, batch 64, 1000 epochs), the nearest settings the paper states
+/// for a small reward net; the number of snippet pairs and their lengths are ours, sized for
+/// short grid-world demonstrations (T-REX's own Atari setting draws 6000 pairs of 50–100
+/// frames, longer than our demonstrations).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TrexConfig {

@@ -35,6 +35,6 @@ pub mod train;
 pub mod vae;
 
 pub use device::Compute;
-pub use mlp::{RewardMlp, RewardMlpConfig};
+pub use mlp::{MlpOutput, RewardMlp, RewardMlpConfig};
 pub use norm::RunningNorm;
 pub use vae::{ConvDecoder, ConvEncoder, ConvVae, ConvVaeConfig, ImageRewardNet, RewardHead};

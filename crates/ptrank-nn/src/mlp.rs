@@ -1,5 +1,7 @@
 //! `RewardMlp`: the paper's low-dimensional RewardNet (appendix, "Neural architecture parameters
-//! (OpenAI Gym Environments)"): RunningNorm → Dense 32, ReLU → Dense 32, ReLU → Dense 1.
+//! (OpenAI Gym Environments)"): RunningNorm → Dense 32, ReLU → Dense 32, ReLU → Dense 1, and
+//! optionally the authors' output head: a ReLU on the output, then a running normalisation of it
+//! ([`MlpOutput::ReluNorm`]).
 
 use burn::module::Module;
 use burn::nn::{Linear, LinearConfig, Relu};
@@ -30,12 +32,28 @@ pub fn default_linear(device: &Device) -> impl FnMut(usize, usize) -> Linear + '
     move |i, o| LinearConfig::new(i, o).init(device)
 }
 
+/// What follows the last dense layer of a [`RewardMlp`].
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum MlpOutput {
+    /// The dense layer's output as the reward.
+    #[default]
+    Linear,
+    /// The authors' control-task net (PTR_RL, behind Table 3): `RunningNorm(1)(ReLU(out))` — the
+    /// appendix table's "Dense FC 32×1, relu", then the output standardised by the pooled
+    /// statistics of every output seen in training. Like the input norm the statistics change
+    /// only in training, so a saved model's rewards are a fixed function of the state.
+    ReluNorm,
+}
+
 /// Shape of a [`RewardMlp`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RewardMlpConfig {
     /// Width of the two hidden layers (the paper: 32).
     pub hidden: usize,
+    /// The output head (`linear`, or the authors' `relu-norm`).
+    pub output: MlpOutput,
 }
 
 impl RewardMlpConfig {
@@ -54,7 +72,7 @@ impl RewardMlpConfig {
 
 impl Default for RewardMlpConfig {
     fn default() -> Self {
-        Self { hidden: 32 }
+        Self { hidden: 32, output: MlpOutput::Linear }
     }
 }
 
@@ -69,6 +87,8 @@ pub struct RewardMlp {
     pub fc2: Linear,
     /// Reward output.
     pub out: Linear,
+    /// Output standardisation of the `relu-norm` head.
+    pub out_norm: Option<RunningNorm>,
     act: Relu,
 }
 
@@ -81,13 +101,18 @@ impl RewardMlp {
         let (Some(fc1), Some(fc2), Some(out)) = (layers.next(), layers.next(), layers.next()) else {
             unreachable!("linear_stack makes one layer per width")
         };
-        Self { norm, fc1, fc2, out, act: Relu::new() }
+        let out_norm = (config.output == MlpOutput::ReluNorm).then(|| RunningNorm::new(1, device));
+        Self { norm, fc1, fc2, out, out_norm, act: Relu::new() }
     }
 
     /// Rewards `[batch]` for states `[batch, features]`.
     pub fn forward(&self, x: Tensor<2>) -> Tensor<1> {
         let h = self.act.forward(self.fc1.forward(self.norm.forward(x)));
         let h = self.act.forward(self.fc2.forward(h));
-        self.out.forward(h).squeeze_dim::<1>(1)
+        let r = self.out.forward(h);
+        match &self.out_norm {
+            Some(norm) => norm.forward(self.act.forward(r)).squeeze_dim::<1>(1),
+            None => r.squeeze_dim::<1>(1),
+        }
     }
 }

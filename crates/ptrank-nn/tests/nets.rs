@@ -12,7 +12,8 @@ use ptrank_nn::loss::{pairwise_bce, vae_terms};
 use ptrank_nn::objectives::{Frames, ImagePairs, StatePairs};
 use ptrank_nn::train::{Checkpointing, OptimizerKind, TrainConfig, train};
 use ptrank_nn::{
-    Compute, ConvVae, ConvVaeConfig, ImageRewardNet, RewardMlp, RewardMlpConfig, RunningNorm, params, saliency,
+    Compute, ConvVae, ConvVaeConfig, ImageRewardNet, MlpOutput, RewardMlp, RewardMlpConfig, RunningNorm, params,
+    saliency,
 };
 
 fn small_vae() -> ConvVaeConfig {
@@ -282,6 +283,41 @@ fn same_seed_same_weights_and_save_load_same_predictions() {
     let fresh = params::seeded(99, &plain, |d| RewardMlp::new(3, &RewardMlpConfig::default(), d));
     let err = params::import(fresh, arrays, std::path::Path::new("w.safetensors")).unwrap_err().to_string();
     assert!(err.contains("fc1.weight") && err.contains("w.safetensors"), "{err}");
+}
+
+#[test]
+fn relu_norm_head_freezes_its_statistics_outside_training() {
+    let ad = Compute::Cpu.training_device().unwrap();
+    let plain = Compute::Cpu.device().unwrap();
+    let (objective, n) = state_problem();
+    let head = RewardMlpConfig { output: MlpOutput::ReluNorm, ..RewardMlpConfig::default() };
+    let net = params::seeded(5, &ad, |d| RewardMlp::new(3, &head, d));
+    // 3 epochs of batches of 64 comparisons; each step pools both frames of every pair.
+    let pairs = objective.pairs.len();
+    let trained =
+        train(&objective, net, &config(3, 64, 1e-3), 5, &Checkpointing::default(), &ad, &mut Silent).unwrap().net;
+    let net = trained.valid();
+    assert_eq!(to_f64(net.out_norm.as_ref().unwrap().count.value()), vec![(3 * 2 * pairs) as f64]);
+    let frozen = |net: &RewardMlp| {
+        let s = net.out_norm.as_ref().unwrap();
+        (to_f64(s.mean.value()), to_f64(s.var.value()), to_f64(s.count.value()))
+    };
+    let before = frozen(&net);
+    let r1 = saliency::state_rewards(&net, &objective.states, &plain).unwrap();
+    let far = Array2::from_shape_fn((n, 3), |(t, j)| 50.0 + t as f32 * j as f32);
+    let _ = saliency::state_rewards(&net, &StateSet::from_rows(far.view()).unwrap(), &plain).unwrap();
+    let r2 = saliency::state_rewards(&net, &objective.states, &plain).unwrap();
+    assert_eq!(r1, r2, "predictions must not move the statistics");
+    assert_eq!(frozen(&net), before);
+    // The head is (ReLU(out) − mean) / sqrt(var + ε) of the linear net with the same weights.
+    let (mean, var, _) = before;
+    let mut linear = net.clone();
+    linear.out_norm = None;
+    let raw = saliency::state_rewards(&linear, &objective.states, &plain).unwrap();
+    for (r, x) in r1.iter().zip(&raw) {
+        let want = (f64::from(x.max(0.0)) - mean[0]) / (var[0] + ptrank_nn::norm::RUNNING_NORM_EPS).sqrt();
+        assert!((f64::from(*r) - want).abs() < 1e-4 * (1.0 + want.abs()), "{r} vs {want}");
+    }
 }
 
 /// Stops the loop after `at` steps.

@@ -77,7 +77,7 @@ pub use config::PpoConfig;
 pub use gae::{Advantages, gae};
 pub use net::ActorCritic;
 pub use normalize::{Normalizer, RunningMeanStd};
-pub use reward::{NormalizedReward, RolloutReward, StateReward, Transitions};
+pub use reward::{NormalizedReward, RewardTiming, RolloutReward, StateReward, Transitions};
 
 use distribution::{sample_categorical, sample_gaussian};
 use ptrank_envs::control::{Action, ActionSpace, ControlEnv};
@@ -318,7 +318,7 @@ impl Ppo {
         observer: &mut dyn Observer,
     ) -> Result<LearnLog> {
         match reward {
-            Some(model) => self.learn_with(envs, Some(&mut StateReward(model)), observer),
+            Some(model) => self.learn_with(envs, Some(&mut StateReward::new(model, RewardTiming::NextState)), observer),
             None => self.learn_with(envs, None, observer),
         }
     }
@@ -641,6 +641,11 @@ impl Ppo {
     /// `env` with deterministic actions (SB3's `evaluate_policy`), start states drawn from
     /// `seed`. The env must end its episodes (a time limit does).
     pub fn evaluate(&self, env: &mut dyn ControlEnv, episodes: usize, seed: u64) -> Result<(f64, f64)> {
+        Ok(mean_std(&self.test_returns(env, episodes, seed)?))
+    }
+
+    /// The true return of each of [`Ppo::evaluate`]'s episodes, in order.
+    pub fn test_returns(&self, env: &mut dyn ControlEnv, episodes: usize, seed: u64) -> Result<Vec<f64>> {
         let mut rng = ptrank_core::rng_from_seed(seed);
         let mut returns = Vec::with_capacity(episodes);
         for _ in 0..episodes {
@@ -657,7 +662,7 @@ impl Ppo {
             }
             returns.push(total);
         }
-        Ok(mean_std(&returns))
+        Ok(returns)
     }
 }
 

@@ -16,7 +16,7 @@ use ptrank_rl::ppo::distribution::{
     categorical_entropy, categorical_log_prob, gaussian_entropy, gaussian_log_prob, sample_categorical, sample_gaussian,
 };
 use ptrank_rl::ppo::update::clip_global_grad_norm;
-use ptrank_rl::ppo::{NormalizedReward, Ppo, PpoConfig, RolloutReward, Transitions, gae};
+use ptrank_rl::ppo::{NormalizedReward, Ppo, PpoConfig, RewardTiming, RolloutReward, StateReward, Transitions, gae};
 use rand::RngExt;
 
 fn close(a: f64, b: f64, tol: f64) -> bool {
@@ -362,12 +362,50 @@ fn a_rollout_reward_sees_each_rollouts_transitions() {
     assert!(log.episodes.iter().all(|e| e.learned_return.unwrap().abs() <= 200.0));
 }
 
+/// cos θ, the first observation value.
+struct CosTheta;
+
+impl RewardModel for CosTheta {
+    fn reward_batch(&self, x: ArrayView2<'_, f32>) -> ptrank_core::Result<Array1<f64>> {
+        Ok(x.column(0).mapv(f64::from))
+    }
+}
+
+/// Checks a [`StateReward`] against the states its timing names, then pays it.
+struct Timed(RewardTiming, usize);
+
+impl RolloutReward for Timed {
+    fn rewards(&mut self, agent: &Ppo, t: &Transitions<'_>) -> ptrank_core::Result<Vec<f64>> {
+        let r = StateReward::new(&CosTheta, self.0).rewards(agent, t)?;
+        let scored = if self.0 == RewardTiming::State { t.obs } else { t.next_obs };
+        assert_eq!(r, (0..t.len()).map(|i| f64::from(scored[i * t.obs_dim])).collect::<Vec<_>>());
+        // Within an episode the two timings are one step apart.
+        let other = if self.0 == RewardTiming::State { t.next_obs } else { t.obs };
+        assert_ne!(scored, other);
+        self.1 += 1;
+        Ok(r)
+    }
+}
+
+#[test]
+fn state_rewards_score_the_state_their_timing_names() {
+    for timing in [RewardTiming::State, RewardTiming::NextState] {
+        let config = PpoConfig { n_envs: 1, n_steps: 256, n_epochs: 1, total_timesteps: 512, ..PpoConfig::default() };
+        let mut agent = new_pendulum_agent(config, 8);
+        let mut check = Timed(timing, 0);
+        agent.learn_with(pendulums(1), Some(&mut check), &mut Silent).unwrap();
+        assert_eq!(check.1, 2);
+    }
+    let t: RewardTiming = serde_json::from_str("\"s_t\"").unwrap();
+    assert_eq!(t, RewardTiming::State);
+}
+
 #[test]
 fn normalized_reward_standardises_by_running_statistics() {
     let config = PpoConfig { n_envs: 1, n_steps: 256, n_epochs: 1, total_timesteps: 512, ..PpoConfig::default() };
     let mut agent = new_pendulum_agent(config, 6);
     let model = Alive;
-    let mut norm = NormalizedReward::new(&model);
+    let mut norm = NormalizedReward::new(&model, RewardTiming::NextState);
     let log = agent.learn_with(pendulums(1), Some(&mut norm), &mut Silent).unwrap();
     // A constant reward of 1: the running mean is 1 and the variance 0, so every normalised
     // reward is 0 (up to the 1e-4 initial count).

@@ -5,8 +5,9 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
+use ptrank_experiments::control::policy::load_policy;
 use ptrank_experiments::control::report;
-use ptrank_experiments::control::{ControlStudy, ControlTask, run_control};
+use ptrank_experiments::control::{ControlStudy, ControlTask, run_control_with};
 
 use super::QuickStudyArgs;
 
@@ -16,7 +17,8 @@ pub struct ControlArgs {
     /// The task.
     #[arg(long, value_parser = crate::args::task_parser())]
     pub env: ControlTask,
-    /// PPO env steps on each learned reward (the paper: 500 000).
+    /// PPO env steps on each learned reward, ML-PTR's and GAIL's/AIRL's generator (the paper:
+    /// 500 000).
     #[arg(long)]
     pub steps: Option<u64>,
     /// Seeds per method (the paper: 3, best reported).
@@ -28,6 +30,10 @@ pub struct ControlArgs {
     /// Env steps to train the expert (default: 1 000 000 for Pendulum, 200 000 for Acrobot).
     #[arg(long)]
     pub expert_steps: Option<u64>,
+    /// Use this expert instead of training one: the `expert/` folder of an earlier run (the same
+    /// expert and seed give the same demonstrations), a `train-policy` folder or any PPO checkpoint.
+    #[arg(long, conflicts_with = "expert_steps")]
+    pub expert: Option<std::path::PathBuf>,
     /// Quick run, seed, config and output.
     #[command(flatten)]
     pub run: QuickStudyArgs,
@@ -42,6 +48,7 @@ pub fn run(a: &ControlArgs) -> Result<()> {
     }
     if let Some(s) = a.steps {
         study.agent.total_timesteps = s;
+        study.ml_ptr_policy.ppo.total_timesteps = s;
     }
     if let Some(s) = a.seeds {
         study.seeds = s;
@@ -54,9 +61,18 @@ pub fn run(a: &ControlArgs) -> Result<()> {
     }
     // Fail before hours of training if the task cannot be made.
     task.make_env()?;
+    let expert = match &a.expert {
+        Some(dir) => {
+            crate::output::folder(&a.run.out, &[Some(dir)])?;
+            Some(load_policy(dir)?.0)
+        }
+        None => None,
+    };
     let start = Instant::now();
     let say = |line: &str| eprintln!("[{:>7.1}s] {line}", start.elapsed().as_secs_f64());
-    let results = run_control(&study, a.run.seed, &say).context("control study")?;
+    let results = run_control_with(&study, a.run.seed, expert, &say).with_context(|| {
+        a.expert.as_ref().map_or("control study".into(), |d| format!("control study with the expert {}", d.display()))
+    })?;
     report::write(&a.run.out, &study, a.run.seed, &results)?;
     print!("{}", report::summary(&study, a.run.seed, &results));
     println!("\nwritten to {} in {:.1}s", a.run.out.display(), start.elapsed().as_secs_f64());

@@ -1,5 +1,6 @@
 //! The control study's output folder: `summary.md` beside Table 3, `results.csv`,
-//! `curves.csv` + `curves.png` (learning curves), `config.toml`, and the expert's
+//! `curves.csv` + `curves.png` (learning curves), `config.toml`, the expert (`expert/`, a PPO
+//! checkpoint `reproduce control --expert` and `simulate demos --expert` take) and its
 //! demonstrations in ptrank's layout (`demos.npz`) and imitation's legacy one
 //! (`demos-imitation.npz`).
 
@@ -11,7 +12,10 @@ use ptrank_core::io::npz::{write_imitation_npz, write_npz};
 use ptrank_core::io::write_dir_atomically;
 use ptrank_envs::control::ActionSpace;
 
-use super::{ControlMethod, ControlResults, ControlStudy, MethodRun, to_demonstrations};
+use ptrank_rl::ppo::RewardTiming;
+
+use super::probe::PendulumProbe;
+use super::{ControlMethod, ControlResults, ControlStudy, MethodRun, RewardOutput, to_demonstrations};
 use crate::plot::{Series, line_plot};
 
 /// Best-of-seeds (by mean test return) and the mean and std of the seeds' means.
@@ -40,14 +44,23 @@ pub fn summary(study: &ControlStudy, seed: u64, r: &ControlResults) -> String {
             study.task.gym_id()
         );
     }
+    let expert = if r.expert.curve.is_empty() {
+        "a given PPO policy (`--expert`)".to_string()
+    } else {
+        format!("PPO on the true reward for {} steps", study.expert.total_timesteps)
+    };
+    let (agent_steps, ml_ptr_steps) = (study.agent.total_timesteps, study.ml_ptr_policy.ppo.total_timesteps);
+    let steps = if agent_steps == ml_ptr_steps || !study.methods.contains(&ControlMethod::MlPtr) {
+        agent_steps.to_string()
+    } else {
+        format!("{ml_ptr_steps} (ML-PTR) or {agent_steps} (GAIL, AIRL)")
+    };
     let _ = writeln!(
         s,
-        "Seed {seed}. Expert: PPO on the true reward for {} steps; {} demonstrations ({} actions); each method: \
-         {} env steps of PPO on its learned reward, {} seeds, {} deterministic test episodes per policy.\n",
-        study.expert.total_timesteps,
+        "Seed {seed}. Expert: {expert}; {} demonstrations ({} actions); each method: \
+         {steps} env steps of PPO on its learned reward, {} seeds, {} deterministic test episodes per policy.\n",
         study.demos,
         if study.sample_demos { "sampled" } else { "deterministic" },
-        study.agent.total_timesteps,
         study.seeds,
         study.test_episodes
     );
@@ -84,15 +97,66 @@ pub fn summary(study: &ControlStudy, seed: u64, r: &ControlResults) -> String {
     }
     let demo_mean = r.episodes.iter().map(|e| e.total_reward()).sum::<f64>() / r.episodes.len().max(1) as f64;
     let _ = writeln!(s, "\nMean return of the demonstrations: {demo_mean:.1}.");
+    let p = &study.ml_ptr_policy;
     let _ = writeln!(
         s,
         "\nThe paper's runs used Stable-Baselines3 PPO and the `imitation` library; ours are their designs and \
-         defaults in Rust (docs/RESULTS.md lists the differences). ML-PTR's reward reaches PPO {}.",
-        match study.ml_ptr_output {
-            super::RewardOutput::Raw => "as the net outputs it",
-            super::RewardOutput::Normalized => "standardised by running statistics (the published variant)",
-        }
+         defaults in Rust (docs/RESULTS.md lists the differences). ML-PTR's reward scores {} and reaches PPO {}; \
+         its PPO: learning rate {}, batch {}, entropy coefficient {}, observation normalisation {}.",
+        match p.reward_timing {
+            RewardTiming::State => "s_t (the state the action was chosen in)",
+            RewardTiming::NextState => "s_{t+1} (the state the action led to)",
+        },
+        match p.reward_output {
+            RewardOutput::Raw => "as the model outputs it",
+            RewardOutput::Normalized => "standardised by running statistics of PPO's rollouts",
+        },
+        p.ppo.learning_rate,
+        p.ppo.batch_size,
+        p.ppo.ent_coef,
+        if p.ppo.normalize_obs { "on" } else { "off" },
     );
+    let probes: Vec<&MethodRun> = r.runs.iter().filter(|x| x.probe.is_some()).collect();
+    if !probes.is_empty() {
+        let _ = writeln!(
+            s,
+            "\n## What the ML-PTR reward prefers (θ = 0 upright, |θ̇| ≤ 8)\n\n\
+             | seed | upright, still | upright, θ̇ = 8 | hanging, still | spinning at |θ̇| = 8 (mean over θ) | best (θ, θ̇) | balance margin | test return |\n\
+             |---|---|---|---|---|---|---|---|"
+        );
+        for run in probes {
+            let Some(p) = &run.probe else { continue };
+            let _ = writeln!(
+                s,
+                "| {} | {:.3} | {:.3} | {:.3} | {:.3} | ({:.2}, {:.1}) | {:+.2} | {:.1} |",
+                run.seed,
+                p.upright_still,
+                p.upright_fast,
+                p.hanging_still,
+                p.spin,
+                p.best.0,
+                p.best.1,
+                p.balance_margin(),
+                run.mean
+            );
+        }
+        let _ = writeln!(
+            s,
+            "\nThe balance margin is (upright-still − spinning) in units of the reward's standard deviation over the \
+             grid: negative means a full-speed spin pays more per step than balancing. The grids are in \
+             `reward_map_seed*.csv`."
+        );
+    }
+    let dead: Vec<String> = r.runs.iter().filter(|x| x.dead_head).map(|x| x.seed.to_string()).collect();
+    if !dead.is_empty() {
+        let _ = writeln!(
+            s,
+            "\nML-PTR seed {} learned nothing: the `relu-norm` head's ReLU was 0 on every demonstrated state (a dead \
+             output unit), so the reward was the same everywhere and PPO saw a constant. The authors' head does this \
+             at some seeds (docs/RESULTS.md); `[ml_ptr.mlp] output = \"linear\"` cannot.",
+            dead.join(", ")
+        );
+    }
     s
 }
 
@@ -118,6 +182,15 @@ pub fn write(out: &Path, study: &ControlStudy, seed: u64, r: &ControlResults) ->
             }
         }
         put("results.csv", csv)?;
+        for run in &r.runs {
+            if let Some(p) = &run.probe {
+                let mut map = String::from("theta,theta_dot,reward\n");
+                for ((i, j), v) in p.grid.indexed_iter() {
+                    let _ = writeln!(map, "{},{},{v}", PendulumProbe::theta(i), PendulumProbe::speed(j));
+                }
+                put(&format!("reward_map_seed{}.csv", run.seed), map)?;
+            }
+        }
         put("curves.csv", curves)?;
         let series: Vec<Series> = all
             .iter()
@@ -137,6 +210,7 @@ pub fn write(out: &Path, study: &ControlStudy, seed: u64, r: &ControlResults) ->
             )
             .map_err(|e| ptrank_core::Error::InvalidData(format!("figure: {e}")))?;
         }
+        r.expert_policy.save(&tmp.join("expert"))?;
         write_npz(&tmp.join("demos.npz"), &demos)?;
         write_imitation_npz(&tmp.join("demos-imitation.npz"), &demos, &terminal, discrete)?;
         Ok(())

@@ -6,6 +6,7 @@
 
 use ndarray::ArrayView2;
 use ptrank_core::{Error, Result, RewardModel};
+use serde::{Deserialize, Serialize};
 
 use super::Ppo;
 use super::normalize::RunningMeanStd;
@@ -51,24 +52,64 @@ pub trait RolloutReward {
     fn rewards(&mut self, agent: &Ppo, transitions: &Transitions<'_>) -> Result<Vec<f64>>;
 }
 
-/// A state reward model as a rollout reward: `r_t = model(s_{t+1})`, one batch per rollout.
-pub struct StateReward<'a>(pub &'a dyn RewardModel);
+/// Which state of a transition `(s_t, a_t, s_{t+1})` a state reward scores.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub enum RewardTiming {
+    /// `r_t = R(s_t)`, the state the action was chosen in: what imitation's
+    /// `RewardVecEnvWrapper` gives a state-only reward net (the PTR authors' Table 3 runs).
+    #[serde(rename = "s_t")]
+    State,
+    /// `r_t = R(s_{t+1})`, the state the action led to (for the last step of an episode its
+    /// final observation): the reward credits the action that reached the state.
+    #[default]
+    #[serde(rename = "s_next")]
+    NextState,
+}
+
+impl RewardTiming {
+    /// The observations scored.
+    fn scored<'a>(self, t: &Transitions<'a>) -> &'a [f32] {
+        match self {
+            RewardTiming::State => t.obs,
+            RewardTiming::NextState => t.next_obs,
+        }
+    }
+}
+
+/// A state reward model as a rollout reward: `r_t = model(s_{t+1})` or `model(s_t)` by
+/// `timing`, one batch per rollout.
+pub struct StateReward<'a> {
+    /// The reward model.
+    pub model: &'a dyn RewardModel,
+    /// Which state it scores.
+    pub timing: RewardTiming,
+}
+
+impl<'a> StateReward<'a> {
+    /// `model` scoring the states `timing` names.
+    pub fn new(model: &'a dyn RewardModel, timing: RewardTiming) -> Self {
+        Self { model, timing }
+    }
+}
 
 impl RolloutReward for StateReward<'_> {
     fn rewards(&mut self, _agent: &Ppo, t: &Transitions<'_>) -> Result<Vec<f64>> {
-        model_rewards(self.0, t.next_obs, t.obs_dim)
+        model_rewards(self.model, self.timing.scored(t), t.obs_dim)
     }
 }
 
 /// A state reward model whose outputs are standardised by the running mean and variance of
-/// every reward it has given so far: `(r − mean) / sqrt(var + ε)`, ε = 1e-5 — the output
-/// normalisation of the PTR author's published variant, after imitation's
-/// `NormalizedRewardNet` with a `RunningNorm` output layer. One deliberate difference: imitation
-/// normalises each env step's rewards with the statistics from before them and then updates;
-/// here a whole rollout updates the statistics (SB3-style, from a count of 1e-4) before it is
-/// normalised, so the first rollout is not scaled by the variance of a handful of rewards.
+/// every reward it has given PPO so far: `(r − mean) / sqrt(var + ε)`, ε = 1e-5 — imitation's
+/// `NormalizedRewardNet` (a `RunningNorm` output layer kept in training mode while the agent
+/// learns). The PTR authors did not use this: their net's output norm was trained with the
+/// reward and frozen while PPO ran (`[mlp] output = "relu-norm"` in ptrank-learn). One
+/// deliberate difference from imitation: it normalises each env step's rewards with the
+/// statistics from before them and then updates; here a whole rollout updates the statistics
+/// (SB3-style, from a count of 1e-4) before it is normalised, so the first rollout is not scaled
+/// by the variance of a handful of rewards.
 pub struct NormalizedReward<'a> {
     model: &'a dyn RewardModel,
+    timing: RewardTiming,
     stats: RunningMeanStd,
 }
 
@@ -76,9 +117,9 @@ impl<'a> NormalizedReward<'a> {
     /// ε of imitation's `RunningNorm`.
     pub const EPS: f64 = 1e-5;
 
-    /// Wraps `model` with empty statistics.
-    pub fn new(model: &'a dyn RewardModel) -> Self {
-        Self { model, stats: RunningMeanStd::new(1) }
+    /// Wraps `model`, scoring the states `timing` names, with empty statistics.
+    pub fn new(model: &'a dyn RewardModel, timing: RewardTiming) -> Self {
+        Self { model, timing, stats: RunningMeanStd::new(1) }
     }
 
     /// The statistics so far (mean, variance, count).
@@ -89,7 +130,7 @@ impl<'a> NormalizedReward<'a> {
 
 impl RolloutReward for NormalizedReward<'_> {
     fn rewards(&mut self, _agent: &Ppo, t: &Transitions<'_>) -> Result<Vec<f64>> {
-        let mut r = model_rewards(self.model, t.next_obs, t.obs_dim)?;
+        let mut r = model_rewards(self.model, self.timing.scored(t), t.obs_dim)?;
         self.stats.update(&r);
         let (mean, var) = (self.stats.mean[0], self.stats.var[0]);
         let scale = (var + Self::EPS).sqrt();
