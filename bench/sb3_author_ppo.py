@@ -6,11 +6,12 @@ the paper's 500 000 steps?
 
 Peer only: never needed by the tests or the build. ptrank's side is
 
-    ptrank train-policy --env pendulum --reward true --seed S --out DIR
+    printf '[ppo]\nlearning_rate = 1e-4\nbatch_size = 1024\n' > AUTHOR-PPO.toml
+    ptrank train-policy --env pendulum --reward true --config AUTHOR-PPO.toml --seed S --out DIR
 
-whose default PPO is the same recipe. Both print the mean ± std of 100 deterministic test
-episodes; this script also prints the mean return of the last 10 training episodes every
-50 000 steps, one JSON object at the end.
+(train-policy's Pendulum default is lr 5e-4, batch 64; the file sets the generic recipe). Both
+print the mean ± std of 100 deterministic test episodes; this script prints one JSON object at
+the end, with the mean return of the last 10 training episodes every 50 000 steps in it.
 
 Setup (a scratch venv outside the repo):
 

@@ -24,7 +24,11 @@ __all__ = ["LearnedRewardVecEnv"]
 
 
 class LearnedRewardVecEnv(VecEnvWrapper):
-    """Learned rewards for a vectorised environment (one batched ``predict`` per step)."""
+    """Learned rewards for a vectorised environment (one batched ``predict`` per step).
+
+    ``timing="s_next"`` (the default) scores the observation each step leads to; ``"s_t"`` the one
+    the action was chosen on, as the PTR authors' control runs and ``ptrank train-policy`` do.
+    """
 
     def __init__(self, venv: VecEnv, model: RewardModel, *, timing: str = "s_next") -> None:
         if not isinstance(model, RewardModel):

@@ -113,8 +113,8 @@ fn quick_control_study_writes_every_output() {
     for (label, _, mean, std) in &rows {
         assert!(mean.is_finite() && std.is_finite() && *std >= 0.0, "{label}: {mean} ± {std}");
     }
-    // Four different policies tested from the same start states: four different returns (a
-    // pendulum's returns are continuous, so equal ones would mean one policy was tested twice).
+    // Four different policies: four different returns (a pendulum's returns are continuous, so
+    // equal ones would mean one policy was tested twice).
     for (i, x) in rows.iter().enumerate() {
         for y in &rows[i + 1..] {
             assert_ne!(x.2, y.2, "{} and {} return the same:\n{results}", x.0, y.0);

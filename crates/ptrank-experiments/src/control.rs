@@ -363,6 +363,8 @@ pub struct ControlResults {
     pub runs: Vec<MethodRun>,
     /// The expert policy (saved as `expert/` in the output folder).
     pub expert_policy: std::sync::Arc<Ppo>,
+    /// The expert was given (`--expert`), not trained by this run.
+    pub given_expert: bool,
 }
 
 /// `(steps, mean of the last 10 finished training episodes' true returns)` after each rollout.
@@ -473,6 +475,7 @@ pub fn run_control_with(
 ) -> Result<ControlResults> {
     study.validate()?;
     let start = Instant::now();
+    let given_expert = expert.is_some();
     let (expert, log) = match expert {
         Some(e) => {
             let env = study.task.make_env()?;
@@ -538,5 +541,5 @@ pub fn run_control_with(
             r
         })
         .collect::<Result<Vec<_>>>()?;
-    Ok(ControlResults { expert: expert_run, episodes, runs, expert_policy: std::sync::Arc::new(expert) })
+    Ok(ControlResults { expert: expert_run, episodes, runs, expert_policy: std::sync::Arc::new(expert), given_expert })
 }

@@ -516,7 +516,14 @@ impl MlPtrConfig {
         }
         if self.pairs.count.is_some() {
             return Err(Error::InvalidConfig(
-                "[pairs] count does not apply with steps (steps × batch comparisons are drawn); leave one out".into(),
+                "[pairs] count (or --pairs) does not apply with steps (steps × batch comparisons are drawn); leave one out"
+                    .into(),
+            ));
+        }
+        if self.pairs.swapped {
+            return Err(Error::InvalidConfig(
+                "[pairs] swapped doubles every draw, so steps would not be the number of optimiser steps; leave one out"
+                    .into(),
             ));
         }
         if train.epochs != default_epochs {
@@ -907,6 +914,8 @@ mod tests {
         // Settings that steps replaces are refused by name.
         let with_count = MlPtrConfig { pairs: PairSampler { count: Some(5), ..c.pairs.clone() }, ..c.clone() };
         assert!(with_count.fit(&demos, &mut rng_from_seed(1)).unwrap_err().to_string().contains("[pairs] count"));
+        let swapped = MlPtrConfig { pairs: PairSampler { swapped: true, ..c.pairs.clone() }, ..c.clone() };
+        assert!(swapped.fit(&demos, &mut rng_from_seed(1)).unwrap_err().to_string().contains("swapped"));
         let mut with_epochs = c.clone();
         with_epochs.states.epochs = 3;
         assert!(with_epochs.fit(&demos, &mut rng_from_seed(1)).unwrap_err().to_string().contains("epochs = 3"));

@@ -2,7 +2,7 @@
 //!
 //! Deep reinforcement learning on the control tasks of [`ptrank_envs::control`]: [`Ppo`]
 //! (proximal policy optimisation with Stable-Baselines3's defaults, on the env's true reward or
-//! a learned [`ptrank_core::RewardModel`] through a [`RolloutReward`]), recorded
+//! a learned [`ptrank_core::RewardModel`] through a [`RolloutReward`](ppo::RolloutReward)), recorded
 //! [`ControlEpisode`]s (an expert's demonstrations, [`record_episodes`]), and the adversarial
 //! imitation learners the paper compares against, GAIL and AIRL ([`adversarial`], after the
 //! Python library `imitation`), which drive PPO as their generator.

@@ -21,9 +21,10 @@
 //! better or worse than another). The model is called once per rollout on all
 //! `n_steps × n_envs` next observations, so a neural model runs as one batch.
 //! [`Ppo::learn_with`] takes any [`RolloutReward`] instead, which sees each rollout's whole
-//! transitions `(s, a, s', done)` once, before the update: a normalised state reward
-//! ([`NormalizedReward`]) or an adversarial imitation learner that trains its discriminator
-//! between rollouts.
+//! transitions `(s, a, s', done)` once, before the update: a state reward scoring either state
+//! ([`StateReward`], [`RewardTiming`]: `r_t = R(s_t)` is what the PTR authors' Table 3 runs and
+//! the control study use), a normalised one ([`NormalizedReward`]) or an adversarial imitation
+//! learner that trains its discriminator between rollouts.
 //!
 //! **Reproducibility.** The initial weights come from [`ptrank_nn::params::seeded`] with the
 //! seed; env resets, action noise and minibatch order from ChaCha streams keyed by

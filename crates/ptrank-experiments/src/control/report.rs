@@ -44,16 +44,18 @@ pub fn summary(study: &ControlStudy, seed: u64, r: &ControlResults) -> String {
             study.task.gym_id()
         );
     }
-    let expert = if r.expert.curve.is_empty() {
+    let expert = if r.given_expert {
         "a given PPO policy (`--expert`)".to_string()
     } else {
         format!("PPO on the true reward for {} steps", study.expert.total_timesteps)
     };
     let (agent_steps, ml_ptr_steps) = (study.agent.total_timesteps, study.ml_ptr_policy.ppo.total_timesteps);
-    let steps = if agent_steps == ml_ptr_steps || !study.methods.contains(&ControlMethod::MlPtr) {
-        agent_steps.to_string()
-    } else {
-        format!("{ml_ptr_steps} (ML-PTR) or {agent_steps} (GAIL, AIRL)")
+    let has_ml_ptr = study.methods.contains(&ControlMethod::MlPtr);
+    let adversarial = study.methods.iter().any(|m| *m != ControlMethod::MlPtr);
+    let steps = match (has_ml_ptr, adversarial) {
+        (true, true) if agent_steps != ml_ptr_steps => format!("{ml_ptr_steps} (ML-PTR) or {agent_steps} (GAIL, AIRL)"),
+        (true, false) => ml_ptr_steps.to_string(),
+        _ => agent_steps.to_string(),
     };
     let _ = writeln!(
         s,
@@ -98,30 +100,37 @@ pub fn summary(study: &ControlStudy, seed: u64, r: &ControlResults) -> String {
     let demo_mean = r.episodes.iter().map(|e| e.total_reward()).sum::<f64>() / r.episodes.len().max(1) as f64;
     let _ = writeln!(s, "\nMean return of the demonstrations: {demo_mean:.1}.");
     let p = &study.ml_ptr_policy;
-    let _ = writeln!(
+    let _ = write!(
         s,
         "\nThe paper's runs used Stable-Baselines3 PPO and the `imitation` library; ours are their designs and \
-         defaults in Rust (docs/RESULTS.md lists the differences). ML-PTR's reward scores {} and reaches PPO {}; \
-         its PPO: learning rate {}, batch {}, entropy coefficient {}, observation normalisation {}.",
-        match p.reward_timing {
-            RewardTiming::State => "s_t (the state the action was chosen in)",
-            RewardTiming::NextState => "s_{t+1} (the state the action led to)",
-        },
-        match p.reward_output {
-            RewardOutput::Raw => "as the model outputs it",
-            RewardOutput::Normalized => "standardised by running statistics of PPO's rollouts",
-        },
-        p.ppo.learning_rate,
-        p.ppo.batch_size,
-        p.ppo.ent_coef,
-        if p.ppo.normalize_obs { "on" } else { "off" },
+         defaults in Rust (docs/RESULTS.md lists the differences)."
     );
+    if has_ml_ptr {
+        let _ = write!(
+            s,
+            " ML-PTR's reward scores {} and reaches PPO {}; its PPO: learning rate {}, batch {}, entropy coefficient \
+             {}, observation normalisation {}.",
+            match p.reward_timing {
+                RewardTiming::State => "s_t (the state the action was chosen in)",
+                RewardTiming::NextState => "s_{t+1} (the state the action led to)",
+            },
+            match p.reward_output {
+                RewardOutput::Raw => "as the model outputs it",
+                RewardOutput::Normalized => "standardised by running statistics of PPO's rollouts",
+            },
+            p.ppo.learning_rate,
+            p.ppo.batch_size,
+            p.ppo.ent_coef,
+            if p.ppo.normalize_obs { "on" } else { "off" },
+        );
+    }
+    s.push('\n');
     let probes: Vec<&MethodRun> = r.runs.iter().filter(|x| x.probe.is_some()).collect();
     if !probes.is_empty() {
         let _ = writeln!(
             s,
             "\n## What the ML-PTR reward prefers (θ = 0 upright, |θ̇| ≤ 8)\n\n\
-             | seed | upright, still | upright, θ̇ = 8 | hanging, still | spinning at |θ̇| = 8 (mean over θ) | best (θ, θ̇) | balance margin | test return |\n\
+             | seed | upright, still | upright, θ̇ = 8 | hanging, still | spinning at \\|θ̇\\| = 8 (mean over θ) | best (θ, θ̇) | balance margin | test return |\n\
              |---|---|---|---|---|---|---|---|"
         );
         for run in probes {

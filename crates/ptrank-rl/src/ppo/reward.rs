@@ -52,7 +52,9 @@ pub trait RolloutReward {
     fn rewards(&mut self, agent: &Ppo, transitions: &Transitions<'_>) -> Result<Vec<f64>>;
 }
 
-/// Which state of a transition `(s_t, a_t, s_{t+1})` a state reward scores.
+/// Which state of a transition `(s_t, a_t, s_{t+1})` a state reward scores. The type's default
+/// is [`Ppo::learn`](super::Ppo::learn)'s `s_{t+1}`; `ptrank train-policy` and the control study
+/// default to `s_t` (their `PolicyConfig`).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub enum RewardTiming {
     /// `r_t = R(s_t)`, the state the action was chosen in: what imitation's
