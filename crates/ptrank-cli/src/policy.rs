@@ -65,9 +65,7 @@ pub struct EvaluatePolicyArgs {
 fn policy_config(path: Option<&Path>, task: ControlTask, true_reward: bool) -> Result<PolicyConfig> {
     let base = PolicyConfig::for_task(task);
     let Some(path) = path else { return Ok(base) };
-    let text = crate::config_file::read_text(path)?;
-    let mut table: toml::Table = toml::from_str(&text)
-        .map_err(|e| anyhow::anyhow!("{}: invalid config: {}", path.display(), e.message().replace('\n', " ")))?;
+    let mut table: toml::Table = crate::config_file::read_toml(path)?;
     // A train-policy folder's config.toml: its `[policy]` settings (`[run]` is the record of
     // what was run, replaced by this run's flags).
     if let Some(toml::Value::Table(policy)) = table.get("policy").cloned()
