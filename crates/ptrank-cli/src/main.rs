@@ -67,6 +67,8 @@ enum Command {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    // Training steps free and re-allocate ≈ 1 GiB each; keep it instead of re-faulting it.
+    ptrank_nn::memory::keep_freed_memory();
     let result = match &cli.command {
         Command::Fit(a) => fit::run(a),
         Command::Predict(a) => predict::run(a),

@@ -19,6 +19,7 @@ fn time<F: FnMut()>(label: &str, reps: usize, mut f: F) {
 }
 
 fn main() {
+    ptrank_nn::memory::keep_freed_memory();
     let args: Vec<usize> = std::env::args().skip(1).filter_map(|a| a.parse().ok()).collect();
     let n = args.first().copied().unwrap_or(256);
     let side = args.get(1).copied().unwrap_or(112);
@@ -51,7 +52,7 @@ fn main() {
             .init(&ad);
         let xi = Tensor::<4>::random([n, c_in, s, s], Distribution::Default, &ad).require_grad();
         time(&format!("conv {c_in}->{c} at {s} fwd+bwd"), 1, || {
-            let _ = conv.forward(xi.clone()).sum().backward();
+            let _ = ptrank_nn::conv::conv2d(&conv, xi.clone()).sum().backward();
         });
         c_in = c;
         s /= 2;
@@ -66,10 +67,10 @@ fn main() {
             .init(&ad);
         let xi = Tensor::<4>::random([n, ci, s, s], Distribution::Default, &ad).require_grad();
         time(&format!("deconv {ci}->{co} k{k} at {s} fwd+bwd"), 1, || {
-            let _ = deconv.forward(xi.clone()).sum().backward();
+            let _ = ptrank_nn::conv::conv_transpose2d(&deconv, xi.clone()).sum().backward();
         });
         time(&format!("deconv {ci}->{co} k{k} at {s} fwd"), 1, || {
-            let _ = deconv.forward(xi.clone()).sum().into_scalar::<f32>();
+            let _ = ptrank_nn::conv::conv_transpose2d(&deconv, xi.clone()).sum().into_scalar::<f32>();
         });
         s *= 2;
     }

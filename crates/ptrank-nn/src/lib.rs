@@ -8,7 +8,9 @@
 //!   convolutional VAE and image reward nets (ML-PTR, ML-PTR-VAE, the VAE* embeddings);
 //! - [`loss`]: pairwise ranking BCE and the VAE loss;
 //! - [`train`]: seeded trainers with checkpoints, resume and observers;
-//! - [`saliency`]: gradient-of-reward saliency maps.
+//! - [`saliency`]: gradient-of-reward saliency maps;
+//! - [`conv`]: the VAE's convolutions with a batched im2col + GEMM weight gradient on the CPU;
+//! - [`memory`]: keep freed memory between training steps (glibc's `M_TOP_PAD`).
 //!
 //! Every random draw is seeded: initial weights through [`params::seeded`], batch order and VAE
 //! noise through our own ChaCha streams.
@@ -23,9 +25,11 @@
 //! assert_eq!(net.forward(x).dims(), [2]);
 //! ```
 
+pub mod conv;
 pub mod data;
 pub mod device;
 pub mod loss;
+pub mod memory;
 pub mod mlp;
 pub mod norm;
 pub mod objectives;

@@ -129,7 +129,7 @@ impl ConvEncoder {
     pub fn forward(&self, x: Tensor<4>) -> (Tensor<2>, Tensor<2>) {
         let mut h = x;
         for conv in &self.convs {
-            h = self.act.forward(conv.forward(h));
+            h = self.act.forward(crate::conv::conv2d(conv, h));
         }
         let h = self.act.forward(self.fc.forward(h.flatten::<2>(1, 3)));
         let out = self.head.forward(h);
@@ -184,7 +184,7 @@ impl ConvDecoder {
         let mut h = h.reshape([batch, CHANNELS[3], self.base, self.base]);
         let last = self.deconvs.len() - 1;
         for (i, deconv) in self.deconvs.iter().enumerate() {
-            h = deconv.forward(h);
+            h = crate::conv::conv_transpose2d(deconv, h);
             if i < last {
                 h = self.act.forward(h);
             }

@@ -185,6 +185,7 @@ pub fn run_phantom(a: &PhantomBenchArgs) -> Result<()> {
     Ok(())
 }
 
+/// Threads of the rayon pool the CPU backend and our kernels run on (`RAYON_NUM_THREADS`).
 fn rayon_threads() -> usize {
-    std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
+    rayon::current_num_threads()
 }
