@@ -105,7 +105,8 @@ pub struct InducingBenchArgs {
     /// Relative tolerance of the convergence check (0: run all iterations).
     #[arg(long)]
     pub tolerance: Option<f64>,
-    /// Also fit dense GP-PTR on the same comparisons and report the agreement (N ≤ 2000).
+    /// Also fit dense GP-PTR on the same comparisons and report the agreement and both ELBOs
+    /// (N ≤ 2000); its rewards go to dense_rewards.csv.
     #[arg(long)]
     pub compare_dense: bool,
     /// Seed of data, comparisons and fit.
@@ -187,6 +188,11 @@ struct InducingTiming {
     spearman_vs_truth: Option<f64>,
     dense_fit_s: Option<f64>,
     spearman_vs_dense: Option<f64>,
+    /// The dense fit's final ELBO (mean of its last 100 estimates).
+    dense_final_elbo: Option<f64>,
+    /// `|inducing − dense| / |dense|`, the inducing ELBO with the `½(N + 1)(1 + ln 2π)` its
+    /// objective leaves out (the hyperparameter entropies' constants) added back.
+    elbo_relative_gap: Option<f64>,
 }
 
 fn run_inducing(args: &InducingBenchArgs) -> Result<()> {
@@ -210,18 +216,26 @@ fn run_inducing(args: &InducingBenchArgs) -> Result<()> {
     let x = demos.stacked_obs();
     let mean = ptrank_core::RewardModel::reward_batch(&model, x.view())?;
     let rho_truth = spearman_rho(mean.as_slice().unwrap_or(&[]), &truth);
-    let (dense_fit_s, rho_dense) = if args.compare_dense {
+    let (dense_fit_s, rho_dense, dense_elbo) = if args.compare_dense {
         let dense_cfg = GpPtrConfig { inference: ptrank_learn::gp_ptr::Inference::Dense, ..GpPtrConfig::default() };
         let t = Instant::now();
         let dense =
             dense_cfg.fit_comparisons(&demos, &comparisons, &mut rng_from_seed(args.seed), &mut ptrank_core::Silent)?;
         let s = t.elapsed().as_secs_f64();
         let dm = ptrank_core::RewardModel::reward_batch(&dense, x.view())?;
-        (Some(s), spearman_rho(mean.as_slice().unwrap_or(&[]), dm.as_slice().unwrap_or(&[])))
+        std::fs::create_dir_all(&args.out).with_context(|| format!("{}: cannot create", args.out.display()))?;
+        let mut out = String::from("reward\n");
+        for v in &dm {
+            out.push_str(&format!("{v}\n"));
+        }
+        write_text(&args.out.join("dense_rewards.csv"), &out)?;
+        let rho = spearman_rho(mean.as_slice().unwrap_or(&[]), dm.as_slice().unwrap_or(&[]));
+        (Some(s), rho, Some(dense.report().final_elbo))
     } else {
-        (None, None)
+        (None, None, None)
     };
     let r = model.report();
+    let comparable = r.final_elbo + 0.5 * (r.unique_states + 1) as f64 * (1.0 + (2.0 * std::f64::consts::PI).ln());
     let timing = InducingTiming {
         n_states: r.unique_states,
         dim: args.dim,
@@ -237,6 +251,8 @@ fn run_inducing(args: &InducingBenchArgs) -> Result<()> {
         spearman_vs_truth: rho_truth,
         dense_fit_s,
         spearman_vs_dense: rho_dense,
+        dense_final_elbo: dense_elbo,
+        elbo_relative_gap: dense_elbo.map(|d| (comparable - d).abs() / d.abs()),
     };
     std::fs::create_dir_all(&args.out).with_context(|| format!("{}: cannot create", args.out.display()))?;
     let mut out = String::from("reward\n");

@@ -11,7 +11,7 @@ use ptrank_core::{
 };
 use ptrank_gp::ptr::{
     AdviConfig, Family, InducingConfig, InducingPosterior, InducingPredictor, PtrPosterior, PtrPredictor, PtrPriors,
-    PtrProblem, RewardCov, fit_inducing, fit_ptr,
+    PtrProblem, RewardCov, StateOffsets, fit_inducing, fit_ptr,
 };
 use rand::Rng;
 use serde::{Deserialize, Serialize};
@@ -398,6 +398,11 @@ impl GpPtr {
                 store.insert("inducing_mean", dyn1(&q.mean));
                 store.insert("inducing_scale", q.scale.clone().into_dyn());
                 store.insert("log_noise_mean", dyn1(&q.log_noise_mean));
+                if q.offsets.states.nrows() > 0 {
+                    store.insert("states", q.offsets.states.clone().into_dyn());
+                    store.insert("offset_mean", dyn1(&q.offsets.mean));
+                    store.insert("offset_sd", dyn1(&q.offsets.sd));
+                }
                 store
                     .insert("log_lengthscale", Array1::from(vec![q.log_lengthscale.0, q.log_lengthscale.1]).into_dyn());
                 store.insert("elbo_trace", Array1::from(q.elbo_trace.clone()).into_dyn());
@@ -445,9 +450,22 @@ impl GpPtr {
             let z = mat_of(store.take("inducing", &[Some(m), Some(dim)], &wpath)?)?;
             let mean = vec_of(store.take("inducing_mean", &[Some(m)], &wpath)?)?;
             let scale = mat_of(store.take("inducing_scale", &[Some(m), Some(m)], &wpath)?)?;
-            let log_noise_mean = vec_of(store.take("log_noise_mean", &[Some(report.unique_states)], &wpath)?)?;
+            let n = report.unique_states;
+            let log_noise_mean = vec_of(store.take("log_noise_mean", &[Some(n)], &wpath)?)?;
             let ll = vec_of(store.take("log_lengthscale", &[Some(2)], &wpath)?)?;
             let elbo_trace = vec_of(store.take("elbo_trace", &[None], &wpath)?)?.to_vec();
+            // Per-state offsets: absent in folders written before they existed.
+            let offsets = if store.contains("offset_mean") {
+                let states = mat_of(store.take("states", &[Some(n), Some(dim)], &wpath)?)?;
+                let mean = vec_of(store.take("offset_mean", &[Some(n)], &wpath)?)?;
+                let sd = vec_of(store.take("offset_sd", &[Some(n)], &wpath)?)?;
+                if sd.iter().any(|v| *v < 0.0) {
+                    return Err(Error::format(&wpath, "array `offset_sd` holds a negative standard deviation"));
+                }
+                StateOffsets { states, mean, sd }
+            } else {
+                StateOffsets::none(dim)
+            };
             let posterior = InducingPosterior {
                 priors: config.priors,
                 z,
@@ -455,6 +473,7 @@ impl GpPtr {
                 mean,
                 scale,
                 log_noise_mean,
+                offsets,
                 elbo_trace,
                 converged: report.converged,
             };

@@ -62,6 +62,16 @@ impl ArrayStore {
         self.arrays.insert(name.to_string(), a);
     }
 
+    /// Whether an f64 array of this name is present (for arrays newer versions added).
+    pub fn contains(&self, name: &str) -> bool {
+        self.arrays.contains_key(name)
+    }
+
+    /// Removes an array, unchecked.
+    pub fn remove(&mut self, name: &str) -> Option<ArrayD<f64>> {
+        self.arrays.remove(name)
+    }
+
     /// Takes an array, checking its shape against `shape` (`None` entries match any length).
     pub fn take(&mut self, name: &str, shape: &[Option<usize>], path: &Path) -> Result<ArrayD<f64>> {
         let a = self.arrays.remove(name).ok_or_else(|| Error::format(path, format!("array `{name}` is missing")))?;

@@ -5,7 +5,7 @@
 use ndarray::Array2;
 use ptrank_core::metrics::spearman_rho;
 use ptrank_core::{Demonstrations, RewardLearner, RewardModel, Trajectory, UncertainReward, rng_from_seed};
-use ptrank_learn::{GpLtrConfig, GpPtrConfig, SavedModel};
+use ptrank_learn::{GpLtrConfig, GpPtr, GpPtrConfig, SavedModel};
 use rand::RngExt;
 use rand_distr::{Distribution, StandardNormal};
 
@@ -208,4 +208,19 @@ fn inducing_point_model_saves_and_loads_with_identical_predictions() {
     let loaded = SavedModel::load(dir.path()).unwrap();
     let x = demos.stacked_obs();
     assert_eq!(model.reward_moments(x.view()).unwrap(), loaded.reward_moments(x.view()).unwrap());
+
+    // The per-state offsets travel with the model; a folder written before they existed (no
+    // `states`, `offset_mean`, `offset_sd`) still loads, with the same predictions.
+    let (manifest, mut store) = model.to_files(Some(2)).unwrap();
+    let back = GpPtr::from_files(&manifest, store.clone(), dir.path()).unwrap();
+    let offsets = &model.inducing_posterior().unwrap().offsets;
+    assert_eq!(offsets.states.nrows(), model.report().unique_states);
+    assert!(offsets.mean.iter().any(|e| *e != 0.0), "the fit moved the offsets");
+    assert_eq!(&back.inducing_posterior().unwrap().offsets, offsets);
+    for name in ["states", "offset_mean", "offset_sd"] {
+        assert!(store.remove(name).is_some(), "{name} is saved");
+    }
+    let old = GpPtr::from_files(&manifest, store, dir.path()).unwrap();
+    assert_eq!(old.inducing_posterior().unwrap().offsets.states.nrows(), 0);
+    assert_eq!(old.reward_moments(x.view()).unwrap(), model.reward_moments(x.view()).unwrap());
 }

@@ -12,13 +12,19 @@
 //!   triangular (full rank over M). Then `q(f_i) = N(a_iᵀ m, k_ii − a_iᵀ a_i + ‖Sᵀ a_i‖²)` with
 //!   `a_i = L_z⁻¹ k_z(x_i)`, and the KL to the prior is `KL(N(m, SSᵀ) ‖ N(0, I))`, free of `l`.
 //!   Whitening makes that KL simple and conditions the optimisation far better than `q(u)`.
-//! - The noise `ε` is integrated exactly inside each comparison: `r_j − r_i` is Gaussian with
-//!   variance `Var(f_j − f_i) + σ²_i + σ²_j`, and its expected log-sigmoid is a 1-D Gauss–Hermite
-//!   integral, as in the dense variant.
+//! - **Per-state offsets** `q(εᵢ) = N(eᵢ, tᵢ²)`, the paper's "additional slack" for a state
+//!   that sits off the smooth reward: `r_j − r_i` is Gaussian under q with mean
+//!   `E[f_j − f_i] + e_j − e_i` and variance `Var(f_j − f_i) + t²_i + t²_j`, and its expected
+//!   log-sigmoid is a 1-D Gauss–Hermite integral, as in the dense variant. Each offset adds
+//!   `E_q[log N(εᵢ; 0, σ²ᵢ)] + H(q(εᵢ)) = −½ log σ²ᵢ − (eᵢ² + tᵢ²)/(2σ²ᵢ) + log tᵢ + ½`, zero when
+//!   `q(εᵢ)` is its prior. (Before, `ε` was integrated inside each comparison with
+//!   `q(εᵢ) = p(εᵢ | σ²ᵢ)`: the same bound with `eᵢ = 0, tᵢ² = σ²ᵢ` held fixed, so large noise
+//!   could only flatten a state's comparisons, never move its reward.) At the training states,
+//!   `f(xᵢ) + eᵢ` is the counterpart of the dense fit's `q(r)` mean.
 //! - **Per-state noise at large N**: `q(log σ²ᵢ) = N(mᵢ, sᵢ²)` for every state, sampled by
-//!   reparameterisation. That is `2N` parameters and `O(N)` work per step — linear, small next
-//!   to the `O(B·M² + M³)` of the comparisons; the prior and entropy terms of all `N` states are
-//!   computed exactly each step, only the likelihood is minibatched.
+//!   reparameterisation. With the offsets that is `4N` parameters and `O(N)` work per step —
+//!   linear, small next to the `O(B·M² + M³)` of the comparisons; the prior, offset and entropy
+//!   terms of all `N` states are computed exactly each step, only the likelihood is minibatched.
 //! - `q(log l) = N(m_l, s_l²)`, one reparameterised draw per step. Its gradient goes through the
 //!   Cholesky of `K_zz` and every `a_i`; we take it by a central difference of the minibatch
 //!   likelihood at the same draws (two more evaluations per step, `h = 1e-4`), which is exact
@@ -127,7 +133,8 @@ impl InducingConfig {
     }
 }
 
-/// Parameter layout: `[m_l, w_l, m (M), S packed lower by rows (diagonal as log), m_s (N), w_s (N)]`.
+/// Parameter layout: `[m_l, w_l, m (M), S packed lower by rows (diagonal as log), m_s (N), w_s (N),
+/// e (N), w_e (N)]` — the last two the per-state offsets `q(εᵢ) = N(eᵢ, e^{2 w_eᵢ})`.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct Layout {
     m: usize,
@@ -155,8 +162,16 @@ impl Layout {
         let a = self.m_s().end;
         a..a + self.n
     }
+    fn e(&self) -> std::ops::Range<usize> {
+        let a = self.w_s().end;
+        a..a + self.n
+    }
+    fn w_e(&self) -> std::ops::Range<usize> {
+        let a = self.e().end;
+        a..a + self.n
+    }
     fn len(&self) -> usize {
-        self.w_s().end
+        self.w_e().end
     }
 }
 
@@ -170,8 +185,9 @@ pub struct InducingElbo<'a> {
     lay: Layout,
 }
 
-/// Gradients of the minibatch likelihood: in `m`, in `S` (dense lower), and per state in `σ²`.
-type LikGrad = (Vec<f64>, Mat<f64>, Vec<(usize, f64)>);
+/// Gradients of the minibatch likelihood: in `m`, in `S` (dense lower), and per state
+/// `(state, ∂/∂eᵢ, ∂/∂tᵢ²)` for the offsets' means and variances.
+type LikGrad = (Vec<f64>, Mat<f64>, Vec<(usize, f64, f64)>);
 
 /// The random draws of one step: the length-scale and noise normals, and the comparison batch.
 pub struct Draws {
@@ -240,14 +256,17 @@ impl<'a> InducingElbo<'a> {
         })
     }
 
-    /// The minibatch likelihood `(P/B) Σ E[log σ(sign·(r_j − r_i))]` at length scale `e^{ul}` and
-    /// noise variances `sigma2`, with gradients in `m`, `S` (dense lower) and `σ²` when `grad`.
+    /// The minibatch likelihood `(P/B) Σ E[log σ(sign·(r_j − r_i))]` at length scale `e^{ul}`,
+    /// with `r = f + ε` and the offsets `q(εᵢ) = N(eᵢ, t2ᵢ)`; gradients in `m`, `S` (dense lower)
+    /// and the offsets when `grad`.
+    #[allow(clippy::too_many_arguments)]
     fn likelihood(
         &self,
         ul: f64,
         p: &[f64],
         s: &Mat<f64>,
-        sigma2: &[f64],
+        offset: &[f64],
+        t2: &[f64],
         batch: &[usize],
         grad: bool,
     ) -> Result<(f64, Option<LikGrad>)> {
@@ -280,7 +299,7 @@ impl<'a> InducingElbo<'a> {
         let mut value = 0.0;
         let mut gm_col = vec![0.0; b];
         let mut gv_col = vec![0.0; b];
-        let mut g_sigma = Vec::with_capacity(if grad { 2 * b } else { 0 });
+        let mut g_offset = Vec::with_capacity(if grad { 2 * b } else { 0 });
         // Means and variances of f_j − f_i + ε_j − ε_i for the comparisons that are not ties,
         // integrated in one vectorised batch.
         let (mut q_mean, mut q_var, mut cols) = (Vec::with_capacity(b), Vec::with_capacity(b), Vec::with_capacity(b));
@@ -296,8 +315,8 @@ impl<'a> InducingElbo<'a> {
                 b2 += db[(r, c)] * db[(r, c)];
                 mu += da[(r, c)] * mean[r];
             }
-            q_mean.push(pr.sign() * mu);
-            q_var.push((prior_var[c] - a2).max(0.0) + b2 + sigma2[pr.first] + sigma2[pr.second]);
+            q_mean.push(pr.sign() * (mu + offset[pr.second] - offset[pr.first]));
+            q_var.push((prior_var[c] - a2).max(0.0) + b2 + t2[pr.first] + t2[pr.second]);
             cols.push(c);
         }
         let k = q_mean.len();
@@ -309,8 +328,8 @@ impl<'a> InducingElbo<'a> {
                 let pr = &self.problem.pairs[batch[c]];
                 gm_col[c] = scale * gm[j] * pr.sign();
                 gv_col[c] = scale * gv[j];
-                g_sigma.push((pr.first, scale * gv[j]));
-                g_sigma.push((pr.second, scale * gv[j]));
+                g_offset.push((pr.first, -gm_col[c], scale * gv[j]));
+                g_offset.push((pr.second, gm_col[c], scale * gv[j]));
             }
         }
         if !grad {
@@ -320,7 +339,7 @@ impl<'a> InducingElbo<'a> {
         // ∂‖SᵀΔa‖²/∂S = 2 Δa Δbᵀ, summed with weights gv.
         let weighted = Mat::from_fn(m, b, |r, c| 2.0 * gv_col[c] * da[(r, c)]);
         let g_s = &weighted * db.transpose();
-        Ok((value, Some((g_mean, g_s, g_sigma))))
+        Ok((value, Some((g_mean, g_s, g_offset))))
     }
 
     /// ELBO estimate and gradient at `p` for the draws `d`.
@@ -336,14 +355,17 @@ impl<'a> InducingElbo<'a> {
         let w_s = &p[lay.w_s()];
         let us: Vec<f64> = (0..lay.n).map(|i| m_s[i] + w_s[i].exp() * d.eps_s[i]).collect();
         let sigma2: Vec<f64> = us.iter().map(|u| u.exp()).collect();
+        let offset = &p[lay.e()];
+        let w_e = &p[lay.w_e()];
+        let t2: Vec<f64> = w_e.iter().map(|w| (2.0 * w).exp()).collect();
         let s = self.s_matrix(p);
-        let (lik, g) = self.likelihood(ul, p, &s, &sigma2, &d.batch, true)?;
+        let (lik, g) = self.likelihood(ul, p, &s, offset, &t2, &d.batch, true)?;
         let mut value = lik;
-        let Some((g_mean, g_s, g_sigma)) = g else { unreachable!("gradients were requested") };
+        let Some((g_mean, g_s, g_offset)) = g else { unreachable!("gradients were requested") };
         // Length scale: central difference of the likelihood at the same draws.
         let h = 1e-4;
-        let up = self.likelihood(ul + h, p, &s, &sigma2, &d.batch, false)?.0;
-        let dn = self.likelihood(ul - h, p, &s, &sigma2, &d.batch, false)?.0;
+        let up = self.likelihood(ul + h, p, &s, offset, &t2, &d.batch, false)?.0;
+        let dn = self.likelihood(ul - h, p, &s, offset, &t2, &d.batch, false)?.0;
         let (lp, glp) = self.priors.lengthscale.log_density_of_log(ul);
         value += lp;
         let g_ul = (up - dn) / (2.0 * h) + glp;
@@ -370,24 +392,33 @@ impl<'a> InducingElbo<'a> {
             }
         }
         value -= kl;
-        // Noise: likelihood gradient through σ² = e^u, the HalfCauchy prior (with Jacobian) and
-        // the entropy of every state's q(log σ²).
-        let mut g_u = vec![0.0; lay.n];
-        for (i, g) in g_sigma {
-            g_u[i] += g * sigma2[i];
+        // Offsets: the likelihood's gradients in eᵢ and tᵢ² (= e^{2 w_eᵢ}), and per state
+        // E_q[log N(εᵢ; 0, σ²ᵢ)] + H(q(εᵢ)) = −½ uᵢ − (eᵢ² + tᵢ²)/(2σ²ᵢ) + w_eᵢ + ½ (zero when
+        // q(εᵢ) is the prior).
+        let (mut g_e, mut g_t2) = (vec![0.0; lay.n], vec![0.0; lay.n]);
+        for (i, ge, gt) in g_offset {
+            g_e[i] += ge;
+            g_t2[i] += gt;
         }
-        let (ms0, ws0) = (lay.m_s().start, lay.w_s().start);
+        // Noise: the offsets' prior term through σ² = e^u, the HalfCauchy prior (with Jacobian)
+        // and the entropy of every state's q(log σ²).
+        let (ms0, ws0, e0, we0) = (lay.m_s().start, lay.w_s().start, lay.e().start, lay.w_e().start);
         for i in 0..lay.n {
+            let second_moment = offset[i] * offset[i] + t2[i];
+            value += -0.5 * us[i] - 0.5 * second_moment / sigma2[i] + w_e[i] + 0.5;
+            grad[e0 + i] = g_e[i] - offset[i] / sigma2[i];
+            grad[we0 + i] = (g_t2[i] - 0.5 / sigma2[i]) * 2.0 * t2[i] + 1.0;
             let (pv, pg) = self.priors.noise.log_density_of_log(us[i]);
             value += pv + w_s[i];
-            let gu = g_u[i] + pg;
+            let gu = -0.5 + 0.5 * second_moment / sigma2[i] + pg;
             grad[ms0 + i] = gu;
             grad[ws0 + i] = gu * d.eps_s[i] * w_s[i].exp() + 1.0;
         }
         Ok((value, grad))
     }
 
-    /// Starting parameters: `l` at its prior mode, noise 1, `q(v)` at the prior scaled by 0.1.
+    /// Starting parameters: `l` at its prior mode, noise 1, `q(v)` at the prior scaled by 0.1,
+    /// the offsets at their prior given noise 1 (`eᵢ = 0`, `tᵢ = 1`).
     fn initial(&self) -> Vec<f64> {
         let lay = self.lay;
         let mut p = vec![0.0; lay.len()];
@@ -487,10 +518,32 @@ pub struct InducingPosterior {
     pub scale: Array2<f64>,
     /// Variational means of `log σ²ᵢ` at the distinct training states.
     pub log_noise_mean: Array1<f64>,
+    /// The per-state offsets `q(εᵢ)` at the distinct training states.
+    pub offsets: StateOffsets,
     /// ELBO estimate at every step.
     pub elbo_trace: Vec<f64>,
     /// Whether the convergence check stopped the fit.
     pub converged: bool,
+}
+
+/// The per-state offsets of an inducing-point fit, `q(εᵢ) = N(meanᵢ, sdᵢ²)`, at the distinct
+/// training states (`states`, one row each). Empty (no rows) in model folders written before
+/// the offsets existed.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StateOffsets {
+    /// The distinct training states, `N × d`.
+    pub states: Array2<f64>,
+    /// Offset means `eᵢ`.
+    pub mean: Array1<f64>,
+    /// Offset standard deviations `tᵢ`.
+    pub sd: Array1<f64>,
+}
+
+impl StateOffsets {
+    /// No offsets (states of dimension `d`).
+    pub fn none(d: usize) -> Self {
+        Self { states: Array2::zeros((0, d)), mean: Array1::zeros(0), sd: Array1::zeros(0) }
+    }
 }
 
 /// Fits inducing-point GP-PTR.
@@ -529,13 +582,21 @@ pub fn fit_inducing(
         mean: p[lay.mean()].iter().copied().collect(),
         scale: Array2::from_shape_fn((lay.m, lay.m), |(k, l)| s[(k, l)]),
         log_noise_mean: p[lay.m_s()].iter().copied().collect(),
+        offsets: StateOffsets {
+            states: problem.x.clone(),
+            mean: p[lay.e()].iter().copied().collect(),
+            sd: p[lay.w_e()].iter().map(|w| w.exp()).collect(),
+        },
         elbo_trace: trace,
         converged,
     })
 }
 
-/// Predictions of an inducing-point posterior: `f(x)` given `q(v)`, hyperparameters at their variational
-/// medians (as the dense predictor).
+/// Predictions of an inducing-point posterior: the noise-free reward `f(x)` given `q(v)`,
+/// hyperparameters at their variational medians — what the dense predictor gives, at training
+/// states too (there `k(x)ᵀ C⁻¹ μ`, not the state's own `μᵢ`). The per-state offsets are the
+/// posterior's ([`InducingPosterior::offsets`]): `f(xᵢ) + eᵢ` is the counterpart of the dense
+/// fit's `q(r)` mean at a training state.
 #[derive(Debug, Clone)]
 pub struct InducingPredictor {
     post: InducingPosterior,
@@ -548,6 +609,18 @@ impl InducingPredictor {
     pub fn new(post: InducingPosterior, jitter: f64) -> Result<Self> {
         let k = Kernel { kind: post.priors.kernel, log_lengthscale: post.log_lengthscale.0, log_variance: 0.0 };
         let chol = kzz_cholesky(&post.z, k, jitter)?;
+        let off = &post.offsets;
+        let n = off.states.nrows();
+        if off.mean.len() != n || off.sd.len() != n || (n > 0 && off.states.ncols() != post.z.ncols()) {
+            return Err(Error::InvalidInput(format!(
+                "the offsets have {} states, {} means and {} sds of dimension {} (inducing inputs: {})",
+                n,
+                off.mean.len(),
+                off.sd.len(),
+                off.states.ncols(),
+                post.z.ncols()
+            )));
+        }
         Ok(Self { post, chol, jitter })
     }
 
@@ -677,6 +750,7 @@ mod tests {
             &mut Silent,
         )
         .unwrap();
+        let (dense_mu, dense_log_noise) = (dense.reward_mean.clone(), dense.log_noise_mean.clone());
         let (dm, _) = super::super::PtrPredictor::new(dense).unwrap().predict(x.view()).unwrap();
         let cfg = InducingConfig {
             points: n,
@@ -687,9 +761,19 @@ mod tests {
         };
         let post = fit_inducing(&inducing_problem, &priors, &cfg, &mut rng_from_seed(1), &mut Silent).unwrap();
         assert_eq!(post.z, x, "M = N puts the inducing inputs at the states");
+        let offsets = post.offsets.clone();
+        let log_noise = post.log_noise_mean.clone();
         let (sm, _) = InducingPredictor::new(post, cfg.jitter).unwrap().predict(x.view()).unwrap();
-        let rho = spearman_rho(dm.as_slice().unwrap(), sm.as_slice().unwrap()).unwrap();
-        assert!(rho >= 0.99, "inducing vs dense Spearman {rho}");
+        let rho =
+            |a: &Array1<f64>, b: &Array1<f64>| spearman_rho(a.as_slice().unwrap(), b.as_slice().unwrap()).unwrap();
+        // The smooth rewards agree, and f + e at the training states is the dense q(r) mean.
+        assert!(rho(&dm, &sm) >= 0.99, "inducing vs dense predictions: Spearman {}", rho(&dm, &sm));
+        let with_offsets = &sm + &offsets.mean;
+        let r = rho(&dense_mu, &with_offsets);
+        assert!(r >= 0.99, "f + e vs the dense q(r) mean: Spearman {r}");
+        // Each state's noise is inferred like the dense fit's: with the offsets the data inform it.
+        let r = rho(&dense_log_noise, &log_noise);
+        assert!(r >= 0.8, "log σ² vs dense: Spearman {r}");
     }
 
     #[test]
@@ -741,6 +825,9 @@ mod tests {
             q[lay.s(k, k)] = s[(k, k)].ln();
             q[lay.m_s().start + k] = no_noise;
             q[lay.w_s().start + k] = tiny_log_sd;
+            // Offsets at their prior N(0, σ²): their term of the ELBO is zero.
+            q[lay.e().start + k] = 0.0;
+            q[lay.w_e().start + k] = 0.5 * no_noise;
         }
         let inducing_value = elbo.eval(&q, &elbo.draw_full(&mut rng)).unwrap().0;
         // The inducing objective leaves out the constant ½(1 + ln 2π) of each of the N + 1
@@ -761,5 +848,59 @@ mod tests {
         let truth: Vec<f64> = prob.x.column(0).to_vec();
         let rho = spearman_rho(mean.as_slice().unwrap(), &truth).unwrap();
         assert!(rho > 0.9, "Spearman {rho}");
+    }
+
+    /// Inducing-point GP-PTR on 40 evenly spaced 1-D states with 400 comparisons by `truth`
+    /// (M = 8: a smooth f cannot follow a single state), seeded.
+    fn line_fit(truth: impl Fn(f64, usize) -> f64) -> InducingPosterior {
+        let n = 40;
+        let xs: Vec<f64> = (0..n).map(|i| i as f64 / (n - 1) as f64 * 3.0 - 1.5).collect();
+        let x = Array2::from_shape_vec((n, 1), xs.clone()).unwrap();
+        let mut rng = rng_from_seed(3);
+        let pairs: Vec<(usize, usize, bool)> = (0..10 * n)
+            .map(|_| {
+                let (a, b) = (rng.random_range(0..n), rng.random_range(0..n));
+                (a, b, truth(xs[b], b) > truth(xs[a], a))
+            })
+            .collect();
+        let problem = PtrProblem::without_distances(x.view(), &pairs).unwrap();
+        let cfg = InducingConfig { points: 8, batch: 128, max_iterations: 4000, ..InducingConfig::default() };
+        fit_inducing(&problem, &PtrPriors::default(), &cfg, &mut rng_from_seed(1), &mut Silent).unwrap()
+    }
+
+    /// The largest value and the next one below it.
+    fn top_two(v: &Array1<f64>) -> (usize, f64, f64) {
+        let (best, &top) = v.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1)).unwrap();
+        let next = v.iter().enumerate().filter(|(i, _)| *i != best).map(|(_, v)| *v).fold(f64::NEG_INFINITY, f64::max);
+        (best, top, next)
+    }
+
+    #[test]
+    fn an_inconsistent_state_takes_the_slack_of_its_own_offset_and_noise() {
+        // State 12 is compared as if it were the best of all, against the smooth order.
+        let post = line_fit(|x, i| if i == 12 { 5.0 } else { x });
+        let (best, top, next) = top_two(&post.offsets.mean);
+        assert_eq!(best, 12, "largest offset at state {best}: {:.2}", post.offsets.mean);
+        assert!(top > 2.0 * next.max(0.0), "offset {top:.2} vs the next {next:.2}");
+        let (best, top, next) = top_two(&post.log_noise_mean);
+        assert_eq!(best, 12, "largest noise at state {best}: {:.2}", post.log_noise_mean);
+        assert!(top > next + 1.0, "log σ² {top:.2} vs the next {next:.2}");
+    }
+
+    #[test]
+    fn with_no_inconsistent_state_the_noise_falls_back_to_its_prior() {
+        // Away from the two ends (whose comparisons all go one way, so their rewards have no
+        // finite optimum), every state's q(log σ²) mean stays near the prior's median (0 for
+        // HalfCauchy(1)) and its offset near 0.
+        let post = line_fit(|x, _| x);
+        let interior = 3..37;
+        for i in interior.clone() {
+            let (u, e) = (post.log_noise_mean[i], post.offsets.mean[i]);
+            assert!(u.abs() < 1.0, "state {i}: log σ² mean {u:.2}");
+            assert!(e.abs() < 1.0, "state {i}: offset {e:.2}");
+        }
+        let mut abs: Vec<f64> = interior.map(|i| post.offsets.mean[i].abs()).collect();
+        abs.sort_by(f64::total_cmp);
+        assert!(abs[abs.len() / 2] < 0.3, "median |offset| {:.2}", abs[abs.len() / 2]);
     }
 }

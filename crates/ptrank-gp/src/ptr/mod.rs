@@ -6,7 +6,9 @@ mod model;
 mod predict;
 
 pub use fit::{AdviConfig, PtrPosterior, RewardCov, fit_ptr};
-pub use inducing::{InducingConfig, InducingElbo, InducingPosterior, InducingPredictor, fit_inducing, kmeans_inducing};
+pub use inducing::{
+    InducingConfig, InducingElbo, InducingPosterior, InducingPredictor, StateOffsets, fit_inducing, kmeans_inducing,
+};
 pub use model::{Family, PtrElbo, PtrPriors, PtrProblem, merge_duplicates};
 pub use predict::PtrPredictor;
 

@@ -128,6 +128,11 @@ impl PtrProblem {
     }
 }
 
+/// The identity of a state row: its bits, with +0.0 and −0.0 one state.
+pub(crate) fn state_key(row: ndarray::ArrayView1<'_, f64>) -> Vec<u64> {
+    row.iter().map(|v| (v + 0.0).to_bits()).collect()
+}
+
 /// Indices of the first occurrence of each distinct row, and each row's unique index.
 pub fn merge_duplicates(states: ArrayView2<'_, f64>) -> (Vec<usize>, Vec<usize>) {
     use std::collections::HashMap;
@@ -135,9 +140,7 @@ pub fn merge_duplicates(states: ArrayView2<'_, f64>) -> (Vec<usize>, Vec<usize>)
     let mut unique = Vec::new();
     let mut map = Vec::with_capacity(states.nrows());
     for (r, row) in states.rows().into_iter().enumerate() {
-        // +0.0 and −0.0 are one state.
-        let key: Vec<u64> = row.iter().map(|v| (v + 0.0).to_bits()).collect();
-        let id = *seen.entry(key).or_insert_with(|| {
+        let id = *seen.entry(state_key(row)).or_insert_with(|| {
             unique.push(r);
             unique.len() - 1
         });

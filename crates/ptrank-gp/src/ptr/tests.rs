@@ -258,8 +258,8 @@ fn dense_elbo_equals_a_brute_force_monte_carlo_estimate() {
     assert!(tol < 0.01 * b.abs(), "the check is too loose to mean anything: ± {tol} on {b}");
 }
 
-/// ELBO values and gradients of the three families on fixed inputs, concatenated: mean-field
-/// (with trace probes), full-rank, inducing points.
+/// ELBO values and gradients of the dense families on fixed inputs, concatenated: mean-field
+/// (with trace probes), then full-rank.
 fn elbo_fingerprint() -> Vec<f64> {
     let problem = small_problem(80, 11);
     let n = problem.n();
@@ -285,19 +285,14 @@ fn elbo_fingerprint() -> Vec<f64> {
     let (v, g) = small_elbo.full_rank(&p, &eps).unwrap();
     out.push(v);
     out.extend(g);
-    let z = kmeans_inducing(problem.x.view(), 12, 3, &mut rng);
-    let ind = InducingElbo::new(&problem, PtrPriors::default(), z, 20, 1e-6);
-    let p: Vec<f64> = (0..ind.len()).map(|i| ((i as f64) * 0.61).sin() * 0.8).collect();
-    let d = ind.draw(100, &mut rng);
-    let (v, g) = ind.eval(&p, &d).unwrap();
-    out.push(v);
-    out.extend(g);
     out
 }
 
 /// The vectorised likelihood and kernel must not move the ELBO or its gradient by more than
 /// 1e-8 relative from the scalar libm implementation of commit 33e98a8, whose numbers are in the
-/// fixture (`PTRANK_WRITE_ELBO_FINGERPRINT=FILE` writes this build's instead).
+/// fixture (`PTRANK_WRITE_ELBO_FINGERPRINT=FILE` writes this build's instead). The fixture held
+/// the inducing-point ELBO too, until that model gained per-state offsets (issue 17) and with
+/// them a different value; its gradients are checked against finite differences instead.
 #[test]
 fn elbo_and_gradient_match_the_scalar_implementation() {
     let got = elbo_fingerprint();
