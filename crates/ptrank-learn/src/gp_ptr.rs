@@ -459,8 +459,11 @@ impl GpPtr {
                 let states = mat_of(store.take("states", &[Some(n), Some(dim)], &wpath)?)?;
                 let mean = vec_of(store.take("offset_mean", &[Some(n)], &wpath)?)?;
                 let sd = vec_of(store.take("offset_sd", &[Some(n)], &wpath)?)?;
-                if sd.iter().any(|v| *v < 0.0) {
-                    return Err(Error::format(&wpath, "array `offset_sd` holds a negative standard deviation"));
+                if sd.iter().any(|v| *v <= 0.0) {
+                    return Err(Error::format(
+                        &wpath,
+                        "array `offset_sd` holds a standard deviation that is not positive",
+                    ));
                 }
                 StateOffsets { states, mean, sd }
             } else {

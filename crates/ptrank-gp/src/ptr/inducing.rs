@@ -23,8 +23,9 @@
 //!   `f(xᵢ) + eᵢ` is the counterpart of the dense fit's `q(r)` mean.
 //! - **Per-state noise at large N**: `q(log σ²ᵢ) = N(mᵢ, sᵢ²)` for every state, sampled by
 //!   reparameterisation. With the offsets that is `4N` parameters and `O(N)` work per step —
-//!   linear, small next to the `O(B·M² + M³)` of the comparisons; the prior, offset and entropy
-//!   terms of all `N` states are computed exactly each step, only the likelihood is minibatched.
+//!   linear, small next to the `O(B·M² + M³)` of the comparisons. The prior, offset and entropy
+//!   terms of all `N` states are computed every step (the first two at the step's draw of each
+//!   `log σ²ᵢ`, the entropies exactly); only the likelihood is minibatched.
 //! - `q(log l) = N(m_l, s_l²)`, one reparameterised draw per step. Its gradient goes through the
 //!   Cholesky of `K_zz` and every `a_i`; we take it by a central difference of the minibatch
 //!   likelihood at the same draws (two more evaluations per step, `h = 1e-4`), which is exact

@@ -79,7 +79,8 @@ impl FastConvBackend for Flex {
         grad: FloatTensor<Self>,
         options: ConvOptions<2>,
     ) -> FloatTensor<Self> {
-        let (Some((xs, xc)), Some((gs, gc))) = (f32_values(&x), f32_values(&grad)) else {
+        let plain = options.dilation == [1, 1] && options.groups == 1;
+        let (true, Some((xs, xc)), Some((gs, gc))) = (plain, f32_values(&x), f32_values(&grad)) else {
             return Self::conv2d_weight_backward(x, weight, grad, options);
         };
         let ws = weight.layout().shape().to_vec();
@@ -103,7 +104,8 @@ impl FastConvBackend for Flex {
         grad: FloatTensor<Self>,
         options: ConvTransposeOptions<2>,
     ) -> FloatTensor<Self> {
-        let (Some((xs, xc)), Some((gs, gc))) = (f32_values(&x), f32_values(&grad)) else {
+        let plain = options.dilation == [1, 1] && options.groups == 1;
+        let (true, Some((xs, xc)), Some((gs, gc))) = (plain, f32_values(&x), f32_values(&grad)) else {
             return Self::conv_transpose2d_weight_backward(x, weight, grad, options);
         };
         let ws = weight.layout().shape().to_vec();
