@@ -368,12 +368,10 @@ pub fn fit(
     let mut shown = 0usize;
     let mut rx = rx;
     // Asks the loop to stop, gives it a moment to do so, and leaves it otherwise (its result is
-    // dropped): for Ctrl-C, and for an exception raised while writing progress. The loop stops
-    // at its next step; on a loaded machine that can take seconds, and a fit thread still
-    // running when the interpreter exits can hang its shutdown, so the wait is generous.
+    // dropped): for Ctrl-C, and for an exception raised while writing progress.
     let abandon = |py: Python<'_>, err: PyErr, shown: usize| -> PyErr {
         stop.store(true, Ordering::SeqCst);
-        let deadline = Instant::now() + Duration::from_secs(10);
+        let deadline = Instant::now() + Duration::from_millis(500);
         while !worker.is_finished() && Instant::now() < deadline {
             py.detach(|| std::thread::sleep(Duration::from_millis(10)));
         }

@@ -227,7 +227,10 @@ def test_bayes_opt_ucb_finds_a_smooth_bump() -> None:
 
 
 LONG_FIT = """
-import sys, numpy as np, ptrank
+import signal, sys, numpy as np, ptrank
+# A process started in the background by a shell inherits SIGINT ignored, and Python then
+# installs no KeyboardInterrupt handler; restore it so the test does not depend on how it runs.
+signal.signal(signal.SIGINT, signal.default_int_handler)
 {setup}
 rng = np.random.default_rng(0)
 demos = [np.cumsum(rng.normal(size=(400, 4)), 0).astype(np.float32) for _ in range(4)]
