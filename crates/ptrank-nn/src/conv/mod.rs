@@ -72,6 +72,35 @@ fn f32_values(t: &FlexTensor) -> Option<(Vec<usize>, FlexTensor)> {
     Some((t.layout().shape().to_vec(), t))
 }
 
+/// The weight gradient of a plain convolution (no dilation, one group) of `input` whose output
+/// gradient is `out_grad`, shaped like `weight`, by [`kernel::conv2d_weight_grad`]; `None` for
+/// what the kernel does not cover (another dtype, dilation or groups).
+fn kernel_weight_grad(
+    input: &FlexTensor,
+    out_grad: &FlexTensor,
+    weight: &FlexTensor,
+    stride: [usize; 2],
+    padding: [usize; 2],
+    plain: bool,
+) -> Option<FlexTensor> {
+    let (true, Some((is, ic)), Some((gs, gc))) = (plain, f32_values(input), f32_values(out_grad)) else {
+        return None;
+    };
+    let ws = weight.layout().shape().to_vec();
+    let geo = ConvGeometry {
+        batch: is[0],
+        c_in: is[1],
+        c_out: gs[1],
+        input: [is[2], is[3]],
+        output: [gs[2], gs[3]],
+        kernel: [ws[2], ws[3]],
+        stride,
+        padding,
+    };
+    let values = kernel::conv2d_weight_grad(ic.storage::<f32>(), gc.storage::<f32>(), &geo);
+    Some(FlexTensor::from_data(TensorData::new(values, ws)))
+}
+
 impl FastConvBackend for Flex {
     fn fast_conv2d_weight_grad(
         x: FloatTensor<Self>,
@@ -80,22 +109,8 @@ impl FastConvBackend for Flex {
         options: ConvOptions<2>,
     ) -> FloatTensor<Self> {
         let plain = options.dilation == [1, 1] && options.groups == 1;
-        let (true, Some((xs, xc)), Some((gs, gc))) = (plain, f32_values(&x), f32_values(&grad)) else {
-            return Self::conv2d_weight_backward(x, weight, grad, options);
-        };
-        let ws = weight.layout().shape().to_vec();
-        let geo = ConvGeometry {
-            batch: xs[0],
-            c_in: xs[1],
-            c_out: gs[1],
-            input: [xs[2], xs[3]],
-            output: [gs[2], gs[3]],
-            kernel: [ws[2], ws[3]],
-            stride: options.stride,
-            padding: options.padding_begin(),
-        };
-        let values = kernel::conv2d_weight_grad(xc.storage::<f32>(), gc.storage::<f32>(), &geo);
-        FlexTensor::from_data(TensorData::new(values, ws))
+        kernel_weight_grad(&x, &grad, &weight, options.stride, options.padding_begin(), plain)
+            .unwrap_or_else(|| Self::conv2d_weight_backward(x, weight, grad, options))
     }
 
     fn fast_conv_transpose2d_weight_grad(
@@ -104,25 +119,11 @@ impl FastConvBackend for Flex {
         grad: FloatTensor<Self>,
         options: ConvTransposeOptions<2>,
     ) -> FloatTensor<Self> {
-        let plain = options.dilation == [1, 1] && options.groups == 1;
-        let (true, Some((xs, xc)), Some((gs, gc))) = (plain, f32_values(&x), f32_values(&grad)) else {
-            return Self::conv_transpose2d_weight_backward(x, weight, grad, options);
-        };
-        let ws = weight.layout().shape().to_vec();
         // dW[ci, co, ky, kx] = Σ x[b, ci, i, j] · grad[b, co, i·s − p + ky, j·s − p + kx]: the
         // weight gradient of a convolution of `grad` (as input) whose output gradient is `x`.
-        let geo = ConvGeometry {
-            batch: gs[0],
-            c_in: gs[1],
-            c_out: xs[1],
-            input: [gs[2], gs[3]],
-            output: [xs[2], xs[3]],
-            kernel: [ws[2], ws[3]],
-            stride: options.stride,
-            padding: options.padding,
-        };
-        let values = kernel::conv2d_weight_grad(gc.storage::<f32>(), xc.storage::<f32>(), &geo);
-        FlexTensor::from_data(TensorData::new(values, ws))
+        let plain = options.dilation == [1, 1] && options.groups == 1;
+        kernel_weight_grad(&grad, &x, &weight, options.stride, options.padding, plain)
+            .unwrap_or_else(|| Self::conv_transpose2d_weight_backward(x, weight, grad, options))
     }
 }
 
