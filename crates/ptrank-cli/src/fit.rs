@@ -55,7 +55,8 @@ pub struct FitArgs {
     #[arg(long, alias = "iterations")]
     pub max_iterations: Option<usize>,
     /// Fit gp-ptr with M inducing points (minibatched comparisons; memory linear in the number
-    /// of frames). Without it, inducing points are used above 2000 unique states.
+    /// of frames). Without it, inducing points are used where the dense fit would exceed the
+    /// config's `[auto]` memory or projected-time bound (≈ 3200 unique states by default).
     #[arg(long)]
     pub inducing: Option<usize>,
     /// Items per step: comparisons (gp-ptr with inducing points, the neural learners), frames

@@ -33,8 +33,11 @@ pub enum ReproduceCommand {
 pub enum DemosArg {
     /// Shortest paths to the goal (Table 1).
     Optimal,
-    /// The GP-MPC explorer (Table 2).
+    /// The GP-MPC explorer, sensing every reward however small (Table 2).
     Exploratory,
+    /// The GP-MPC explorer blind to rewards below `[searcher] see_threshold` (0.75): it covers
+    /// much of the grid before it finds the goal (Table 2 in the paper's regime).
+    Searching,
 }
 
 impl From<DemosArg> for Demonstrator {
@@ -42,6 +45,7 @@ impl From<DemosArg> for Demonstrator {
         match d {
             DemosArg::Optimal => Demonstrator::Optimal,
             DemosArg::Exploratory => Demonstrator::Exploratory,
+            DemosArg::Searching => Demonstrator::Searching,
         }
     }
 }
@@ -139,6 +143,9 @@ pub struct SweepArgs {
     /// 1,2,3,5,8,10,15,20).
     #[arg(long, value_delimiter = ',')]
     pub counts: Option<Vec<usize>>,
+    /// Who demonstrates (default: the config's `demonstrator`, else exploratory).
+    #[arg(long, value_enum)]
+    pub demonstrator: Option<DemosArg>,
     /// Shared settings (default here: 10 environments, 100 trials, exploratory demonstrations).
     #[command(flatten)]
     pub study: StudyArgs,
@@ -241,7 +248,7 @@ fn run_gridworld(args: &GridworldArgs) -> Result<()> {
 
 fn run_sweep(args: &SweepArgs) -> Result<()> {
     crate::output::folder(&args.study.out, &[args.study.config.as_deref()])?;
-    let mut study = study_from(&args.study, None)?;
+    let mut study = study_from(&args.study, args.demonstrator.map(Demonstrator::from))?;
     if args.study.config.is_none() && args.study.envs.is_none() {
         study.envs = 10;
     }

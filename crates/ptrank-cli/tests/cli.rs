@@ -330,7 +330,7 @@ fn demo_runs_and_writes_its_figure() {
 }
 
 #[test]
-fn inducing_points_on_request_and_automatically_above_the_dense_limit() {
+fn inducing_points_on_request_and_automatically_beyond_the_auto_bounds() {
     let dir = tempfile::tempdir().unwrap();
     let demos = csv_demos(dir.path(), 3, 12);
     let model = dir.path().join("inducing");
@@ -352,12 +352,27 @@ fn inducing_points_on_request_and_automatically_above_the_dense_limit() {
     let a = ptrank(&["predict", "--model", s(&model), "--demos", s(&demos)]);
     assert!(a.status.success(), "{}", String::from_utf8_lossy(&a.stderr));
     assert_eq!(String::from_utf8_lossy(&a.stdout).lines().count(), 1 + 36);
-    // 2100 distinct frames: the fit switches to inducing points and says so.
-    let big = csv_demos(&dir.path().join("big"), 3, 700);
-    let out = ptrank(&["fit", "--demos", s(&big), "--iterations", "20", "--out", s(&dir.path().join("auto"))]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(stderr.contains("2100 unique states > 2000") && stderr.contains("inducing points"), "{stderr}");
+    // 300 distinct frames against a memory bound they exceed: the fit switches to inducing
+    // points and says why; without the bound it is dense.
+    let big = csv_demos(&dir.path().join("big"), 3, 100);
+    let cfg = dir.path().join("auto.toml");
+    std::fs::write(&cfg, "[auto]\nmax_gib = 0.001\n").unwrap();
+    let fit = |extra: &[&str], out: &str| {
+        let mut args = vec!["fit", "--demos", s(&big), "--iterations", "20", "--out"];
+        let out = dir.path().join(out);
+        args.push(s(&out));
+        args.extend_from_slice(extra);
+        let o = ptrank(&args);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        (String::from_utf8_lossy(&o.stdout).into_owned(), String::from_utf8_lossy(&o.stderr).into_owned())
+    };
+    let (_, stderr) = fit(&["--config", s(&cfg)], "auto");
+    assert!(
+        stderr.contains("inducing points: dense on 300 unique states would need") && stderr.contains("max_gib = 0.001"),
+        "{stderr}"
+    );
+    let (stdout, stderr) = fit(&[], "dense");
+    assert!(!stdout.contains("inducing points") && !stderr.contains("inducing points"), "{stdout}{stderr}");
 }
 
 #[test]

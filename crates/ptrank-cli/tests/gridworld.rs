@@ -134,6 +134,8 @@ fn sweep_by_count_writes_table_and_figure() {
         "2,4",
         "--envs",
         "2",
+        "--demonstrator",
+        "searching",
         "--config",
         s(&cfg),
         "--out",
@@ -176,7 +178,8 @@ fn sweep_by_count_writes_table_and_figure() {
     for e in 0..2 {
         assert_eq!(ret(e, 0, "oracle"), ret(e, 1, "oracle"), "env {e}");
     }
-    // The printed table has a row per count.
+    // The printed table names the demonstrator and has a row per count.
+    assert!(text.contains("(searching demonstrations,"), "{text}");
     for x in ["| 2.0 |", "| 4.0 |"] {
         assert!(text.lines().any(|l| l.starts_with(x)), "no `{x}` row in\n{text}");
     }

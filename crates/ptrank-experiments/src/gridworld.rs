@@ -32,8 +32,11 @@ use serde::{Deserialize, Serialize};
 pub enum Demonstrator {
     /// Shortest paths to the known goal (Table 1).
     Optimal,
-    /// The GP-MPC explorer, which must search for the goal (Table 2).
+    /// The GP-MPC explorer, which senses every reward however small (Table 2).
     Exploratory,
+    /// The GP-MPC explorer that cannot sense the goal from afar (`searcher`, Table 2 in the
+    /// regime the paper describes: much of the grid covered before the goal is found).
+    Searching,
 }
 
 impl Demonstrator {
@@ -42,6 +45,7 @@ impl Demonstrator {
         match self {
             Demonstrator::Optimal => "optimal",
             Demonstrator::Exploratory => "exploratory",
+            Demonstrator::Searching => "searching",
         }
     }
 }
@@ -97,11 +101,11 @@ impl Method {
             (Demonstrator::Optimal, Method::GpPtr) => Some((9.51, 4.92)),
             (Demonstrator::Optimal, Method::GpMeIrl) => Some((9.58, 4.90)),
             (Demonstrator::Optimal, Method::GpLtr) => Some((7.39, 5.72)),
-            (Demonstrator::Exploratory, Method::GpPtr) => Some((7.42, 4.82)),
-            (Demonstrator::Exploratory, Method::GpMeIrl) => Some((3.31, 4.24)),
-            (Demonstrator::Exploratory, Method::GpLtr) => Some((2.77, 4.30)),
-            (Demonstrator::Exploratory, Method::Trex) => Some((0.42, 1.59)),
-            (Demonstrator::Exploratory, Method::Drex) => Some((0.49, 2.10)),
+            (Demonstrator::Exploratory | Demonstrator::Searching, Method::GpPtr) => Some((7.42, 4.82)),
+            (Demonstrator::Exploratory | Demonstrator::Searching, Method::GpMeIrl) => Some((3.31, 4.24)),
+            (Demonstrator::Exploratory | Demonstrator::Searching, Method::GpLtr) => Some((2.77, 4.30)),
+            (Demonstrator::Exploratory | Demonstrator::Searching, Method::Trex) => Some((0.42, 1.59)),
+            (Demonstrator::Exploratory | Demonstrator::Searching, Method::Drex) => Some((0.49, 2.10)),
             _ => None,
         }
     }
@@ -141,6 +145,9 @@ pub struct GridStudy {
     pub drex: DrexConfig,
     /// The exploratory demonstrator.
     pub explorer: GpMpcExplorer,
+    /// The searching demonstrator: the same explorer, blind to rewards below its
+    /// `see_threshold`.
+    pub searcher: GpMpcExplorer,
 }
 
 impl Default for GridStudy {
@@ -161,9 +168,13 @@ impl Default for GridStudy {
             trex: TrexConfig::default(),
             drex: DrexConfig::default(),
             explorer: GpMpcExplorer::default(),
+            searcher: GpMpcExplorer { see_threshold: SEARCHER_SEE_THRESHOLD, ..GpMpcExplorer::default() },
         }
     }
 }
+
+/// The searching demonstrator's default `see_threshold` (true reward; the peak is 1).
+pub const SEARCHER_SEE_THRESHOLD: f64 = 0.75;
 
 /// One row of `demos.csv`: how much a demonstration's true reward rises with time.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -176,6 +187,9 @@ pub struct DemoRow {
     pub length: usize,
     /// Distinct cells visited.
     pub distinct_cells: usize,
+    /// Whether the demonstration ends at the goal (empty in files written before this column).
+    #[serde(default)]
+    pub reached_goal: Option<bool>,
     /// Kendall τ-b between frame index and true reward (1: reward only rises; NaN-free, 0 when
     /// undefined).
     pub kendall_tau: f64,
@@ -190,7 +204,14 @@ pub fn demo_rows(outcomes: &[EnvOutcome]) -> Vec<DemoRow> {
             let r: Vec<f64> = p.iter().map(|&c| o.world.reward(c)).collect();
             let tau = ptrank_core::metrics::kendall_tau_b(&t, &r).unwrap_or(0.0);
             let distinct = p.iter().collect::<std::collections::BTreeSet<_>>().len();
-            rows.push(DemoRow { env: o.env, demo: d, length: p.len(), distinct_cells: distinct, kendall_tau: tau });
+            rows.push(DemoRow {
+                env: o.env,
+                demo: d,
+                length: p.len(),
+                distinct_cells: distinct,
+                reached_goal: Some(p.last() == Some(&o.world.goal)),
+                kendall_tau: tau,
+            });
         }
     }
     rows
@@ -242,6 +263,8 @@ impl GridStudy {
         if self.methods.is_empty() {
             bail!("no methods to run");
         }
+        self.explorer.validate().context("explorer")?;
+        self.searcher.validate().context("searcher")?;
         Ok(())
     }
 
@@ -272,6 +295,7 @@ impl GridStudy {
                 Ok(match self.demonstrator {
                     Demonstrator::Optimal => optimal_demonstration(world, s, rng),
                     Demonstrator::Exploratory => self.explorer.demonstrate(world, s, rng)?,
+                    Demonstrator::Searching => self.searcher.demonstrate(world, s, rng)?,
                 })
             })
             .collect()
@@ -498,12 +522,18 @@ pub fn summary(rows: &[ResultRow], demos: &[DemoRow], demonstrator: Demonstrator
         let cells: Vec<f64> = demos.iter().map(|d| d.distinct_cells as f64).collect();
         let tau: Vec<f64> = demos.iter().map(|d| d.kendall_tau).collect();
         s.push_str(&format!(
-            "Demonstrations: {:.1} frames and {:.1} distinct cells on average; Kendall τ between time and true reward along a demonstration {:.2} ± {:.2} (1 would make time-order ranking exact).\n\n",
+            "Demonstrations: {:.1} frames and {:.1} distinct cells on average; Kendall τ between time and true reward along a demonstration {:.2} ± {:.2} (1 would make time-order ranking exact).",
             mean_std(&len).0,
             mean_std(&cells).0,
             mean_std(&tau).0,
             mean_std(&tau).1
         ));
+        let reached: Option<Vec<bool>> = demos.iter().map(|d| d.reached_goal).collect();
+        if let Some(reached) = reached {
+            let share = reached.iter().filter(|&&r| r).count() as f64 / reached.len() as f64;
+            s.push_str(&format!(" {:.0} % of them reach the goal.", 100.0 * share));
+        }
+        s.push_str("\n\n");
     }
     s.push_str("| method | total return (mean ± std) | normalised | paper |\n|---|---|---|---|\n");
     for (m, v) in &by {
@@ -756,18 +786,104 @@ mod tests {
     }
 
     #[test]
-    fn explorer_visits_more_cells_than_the_optimal_demonstrator() {
-        let (mut explored, mut direct) = (0, 0);
-        for env in 0..4 {
-            for d in [Demonstrator::Optimal, Demonstrator::Exploratory] {
+    fn searcher_covers_more_cells_than_the_explorer_and_the_explorer_more_than_the_optimal() {
+        // Distinct cells over 8 environments × 3 demonstrations, and every searching
+        // demonstration ends at the goal. (On 100 environments × 5 the searcher visits 30 % of
+        // the cells and always finds the goal; docs/RESULTS.md.)
+        let mut distinct = BTreeMap::new();
+        for env in 0..8 {
+            for d in [Demonstrator::Optimal, Demonstrator::Exploratory, Demonstrator::Searching] {
                 let s = GridStudy { demonstrator: d, ..GridStudy::default() };
                 let (world, mut rng) = s.world(1, env);
                 let paths = s.demonstrate(&world, 3, &mut rng).unwrap();
-                let distinct: usize =
-                    paths.iter().map(|p| p.iter().collect::<std::collections::BTreeSet<_>>().len()).sum();
-                if d == Demonstrator::Optimal { direct += distinct } else { explored += distinct }
+                if d == Demonstrator::Searching {
+                    assert!(paths.iter().all(|p| p.last() == Some(&world.goal)));
+                }
+                *distinct.entry(d.name()).or_insert(0) +=
+                    paths.iter().map(|p| p.iter().collect::<std::collections::BTreeSet<_>>().len()).sum::<usize>();
             }
         }
-        assert!(explored > direct, "explorer {explored} vs optimal {direct} distinct cells");
+        let (o, e, s) = (distinct["optimal"], distinct["exploratory"], distinct["searching"]);
+        assert!(e > o && s > 2 * e, "distinct cells: optimal {o}, exploratory {e}, searching {s}");
+        // The searcher's setting is its own: the exploratory demonstrator still senses everything.
+        let d = GridStudy::default();
+        assert_eq!(d.explorer.see_threshold, 0.0);
+        assert_eq!(d.searcher, GpMpcExplorer { see_threshold: SEARCHER_SEE_THRESHOLD, ..d.explorer.clone() });
+    }
+
+    #[test]
+    fn on_long_searching_demonstrations_gp_ptr_puts_the_goal_in_its_slack() {
+        // The longest 10 of 100 searching demonstrations (the length sweep's last point): the
+        // goal is one frame per demonstration, after a long search whose order the smooth GP
+        // explains. The posterior q(r) ranks the goal first and gives it one of the largest noise
+        // variances (log σ² more than 2 above the median): the heteroscedastic slack carries it, and the paper's prediction (conditioning
+        // on r' through K + Σ_n, the smooth part) loses most of it. Value iteration on q(r) at the
+        // visited cells recovers the return (docs/RESULTS.md, "Searching demonstrations").
+        let s = GridStudy { demonstrator: Demonstrator::Searching, ..GridStudy::default() };
+        let (mut smooth, mut slack) = (0.0, 0.0);
+        for env in [0, 3] {
+            let (world, mut rng) = s.world(0, env);
+            let starts: Vec<Cell> = (0..100).map(|_| GridStudy::start(&world, &mut rng)).collect();
+            let mut demos = s.demonstrate(&world, 100, &mut rng).unwrap();
+            demos.sort_by_key(Vec::len);
+            let trajs: Vec<Trajectory> =
+                demos[90..].iter().map(|p| Trajectory::from_states(GridWorld::observe_all(p)).unwrap()).collect();
+            let model = s.gp_ptr.fit(&Demonstrations::new(trajs).unwrap(), &mut rng_from_seed(1)).unwrap();
+            let q = model.posterior().unwrap();
+            let at = |c: Cell| (0..q.x.nrows()).find(|&i| q.x[[i, 0]] == c.0 as f64 && q.x[[i, 1]] == c.1 as f64);
+            let g = at(world.goal).unwrap();
+            let above = |v: &[f64], i: usize| v.iter().filter(|x| **x > v[i]).count();
+            assert_eq!(above(q.reward_mean.as_slice().unwrap(), g), 0, "env {env}: q(r) ranks the goal first");
+            let mut noise = q.log_noise_mean.to_vec();
+            let goal_noise = noise[g];
+            noise.sort_by(f64::total_cmp);
+            let median = noise[noise.len() / 2];
+            assert!(goal_noise > median + 2.0, "env {env}: goal log σ² {goal_noise:.2}, median {median:.2}");
+            let cells = world.cells();
+            let predicted = model.reward_batch(GridWorld::observe_all(&cells).view()).unwrap().to_vec();
+            let mut with_slack = predicted.clone();
+            for (k, &c) in cells.iter().enumerate() {
+                if let Some(i) = at(c) {
+                    with_slack[k] = q.reward_mean[i];
+                }
+            }
+            let mdp = TabularMdp::grid(&world);
+            let mean = |r: &[f64]| s.evaluate(&world, &mdp, r, &starts).unwrap().iter().sum::<f64>() / 100.0;
+            let (a, b) = (mean(&predicted), mean(&with_slack));
+            println!(
+                "env {env}: goal rank {} in the prediction; return {a:.2}, with q(r) at visited cells {b:.2}",
+                above(&predicted, grid_index(&world, world.goal))
+            );
+            smooth += a;
+            slack += b;
+        }
+        assert!(
+            slack > smooth + 4.0,
+            "returns: prediction {smooth:.2}, q(r) at visited cells {slack:.2} (2 environments)"
+        );
+    }
+
+    #[test]
+    fn demo_rows_say_whether_the_goal_was_reached_and_old_files_still_load() {
+        let world = GridWorld { size: 4, goal: (3, 3), peak: 1.0, width: 1.5 };
+        let o = EnvOutcome {
+            env: 0,
+            world,
+            demos: vec![vec![(0, 0), (1, 0), (2, 0)], vec![(2, 3), (3, 3)]],
+            maps: BTreeMap::new(),
+            returns: BTreeMap::new(),
+            failures: vec![],
+        };
+        let rows = demo_rows(&[o]);
+        assert_eq!(rows.iter().map(|r| r.reached_goal).collect::<Vec<_>>(), [Some(false), Some(true)]);
+        assert!(summary(&[], &rows, Demonstrator::Searching, "#").contains(" 50 % of them reach the goal."));
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("demos.csv");
+        write_csv(&p, &rows).unwrap();
+        assert_eq!(read_demo_rows(&p).unwrap(), rows);
+        std::fs::write(&p, "env,demo,length,distinct_cells,kendall_tau\n0,0,3,3,1.0\n").unwrap();
+        let old = read_demo_rows(&p).unwrap();
+        assert_eq!(old[0].reached_goal, None);
+        assert!(!summary(&[], &old, Demonstrator::Exploratory, "#").contains("reach the goal"));
     }
 }

@@ -44,22 +44,98 @@ pub const ENTRY: LearnerEntry = LearnerEntry {
     load: load_entry,
 };
 
-/// Above this many unique states dense GP-PTR costs O(N³) per step and O(N²) memory
-/// (`docs/PERFORMANCE.md`: 0.29 s and 215 MiB per step at 2000); [`Inference::Auto`] switches to
-/// inducing points there.
-pub const DENSE_STATE_LIMIT: usize = 2000;
+/// Bytes a dense fit keeps live per unique state squared: about 7 `N × N` matrices of f64
+/// (215 MiB measured at N = 2000, `docs/PERFORMANCE.md`).
+pub const DENSE_BYTES_PER_STATE2: f64 = 7.0 * 8.0;
+
+/// Seconds per dense ADVI iteration per unique state cubed, measured on the 2-core reference
+/// machine of `docs/PERFORMANCE.md` (0.29 s per iteration at N = 2000; ≈ 1 s at 3000).
+pub const DENSE_SECONDS_PER_STATE3: f64 = 3.6e-11;
+
+/// Iterations a dense fit typically needs to converge (500–1000 measured from N = 100 to 2000);
+/// the projection uses the smaller of this and `[advi] max_iterations`.
+pub const DENSE_TYPICAL_ITERATIONS: usize = 1000;
+
+/// How `inference = "auto"` picks (`[auto]`): the dense model while both its memory and its
+/// projected time stay within these bounds, inducing points beyond. The projection is a cost
+/// model of the reference machine, not a measurement on this one, so the choice is the same on
+/// every machine for the same data and settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct AutoRule {
+    /// Most memory, in GiB, for the dense fit's `N × N` matrices (≈ 56·N² bytes).
+    pub max_gib: f64,
+    /// Most projected minutes for the dense fit (min(1000, `[advi] max_iterations`) iterations
+    /// of 3.6e-11·N³ s each, the reference machine's rate).
+    pub max_minutes: f64,
+}
+
+impl Default for AutoRule {
+    fn default() -> Self {
+        Self { max_gib: 1.0, max_minutes: 20.0 }
+    }
+}
+
+impl AutoRule {
+    /// Checks the bounds.
+    pub fn validate(&self) -> Result<()> {
+        for (name, v) in [("max_gib", self.max_gib), ("max_minutes", self.max_minutes)] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(Error::InvalidConfig(format!("[auto] {name} = {v} must be positive and finite")));
+            }
+        }
+        Ok(())
+    }
+
+    /// Memory (GiB) and projected minutes of a dense fit on `n` unique states.
+    pub fn dense_cost(n: usize, advi: &AdviConfig) -> (f64, f64) {
+        let n = n as f64;
+        let gib = DENSE_BYTES_PER_STATE2 * n * n / f64::from(1u32 << 30);
+        let iterations = advi.max_iterations.min(DENSE_TYPICAL_ITERATIONS) as f64;
+        (gib, iterations * DENSE_SECONDS_PER_STATE3 * n.powi(3) / 60.0)
+    }
+
+    /// Whether the dense fit on `n` unique states is within both bounds (and within
+    /// `PTRANK_MAX_ARRAY_BYTES`).
+    pub fn dense_fits(&self, n: usize, advi: &AdviConfig) -> bool {
+        let (gib, minutes) = Self::dense_cost(n, advi);
+        let cap = ptrank_core::io::npz::max_array_bytes() as f64 / f64::from(1u32 << 30);
+        gib <= self.max_gib.min(cap) && minutes <= self.max_minutes
+    }
+
+    /// Why `auto` chose inducing points for `n` unique states.
+    fn why_inducing(&self, n: usize, advi: &AdviConfig) -> String {
+        let (gib, minutes) = Self::dense_cost(n, advi);
+        format!(
+            "dense on {n} unique states would need ≈ {gib:.2} GiB and ≈ {minutes:.0} min (reference machine), over [auto] max_gib = {} or max_minutes = {}",
+            self.max_gib, self.max_minutes
+        )
+    }
+}
 
 /// Dense or inducing-point inference.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "kebab-case")]
 pub enum Inference {
-    /// Dense up to [`DENSE_STATE_LIMIT`] unique states, inducing points above.
+    /// Dense while its memory and projected time stay within [`GpPtrConfig::auto`], inducing
+    /// points beyond.
     #[default]
     Auto,
     /// The dense model (ADVI over every state's reward), at any size.
     Dense,
     /// Inducing points ([`GpPtrConfig::inducing`]) at any size.
     Inducing,
+}
+
+impl Inference {
+    /// The name in config files.
+    pub fn name(self) -> &'static str {
+        match self {
+            Inference::Auto => "auto",
+            Inference::Dense => "dense",
+            Inference::Inducing => "inducing",
+        }
+    }
 }
 
 /// Configuration of GP-PTR; `Default` is the paper's model with our ADVI defaults.
@@ -74,6 +150,8 @@ pub struct GpPtrConfig {
     pub advi: AdviConfig,
     /// Dense or inducing points.
     pub inference: Inference,
+    /// How `inference = "auto"` chooses.
+    pub auto: AutoRule,
     /// Inducing-point settings (used when [`GpPtrConfig::inference`] picks them); `[sparse]` in
     /// model folders written before the rename.
     #[serde(alias = "sparse")]
@@ -126,6 +204,7 @@ impl GpPtrConfig {
         }
         self.advi.validate()?;
         self.inducing.validate()?;
+        self.auto.validate()?;
         for p in [self.priors.lengthscale, self.priors.noise] {
             p.validate().map_err(Error::InvalidConfig)?;
         }
@@ -218,7 +297,7 @@ impl GpPtrConfig {
         match self.inference {
             Inference::Dense => false,
             Inference::Inducing => true,
-            Inference::Auto => unique_states() > DENSE_STATE_LIMIT,
+            Inference::Auto => !self.auto.dense_fits(unique_states(), &self.advi),
         }
     }
 }
@@ -237,11 +316,21 @@ impl Resolve for GpPtrConfig {
             self.inference = Inference::Inducing;
             self.inducing.points = m;
         }
-        let inducing = self.uses_inducing(data.demos)?;
+        if self.inference != Inference::Auto {
+            let why = format!("inference = \"{}\" (the bounds are for \"auto\")", self.inference.name());
+            refuse_unused(&self.auto, &AutoRule::default(), "auto", &why)?;
+        }
+        let unique = || -> Result<usize> {
+            let states = IdentityEncoder.encode(data.demos.stacked_obs().view())?;
+            Ok(ptrank_gp::ptr::merge_duplicates(states.view()).0.len())
+        };
+        let n = if self.inference == Inference::Inducing { 0 } else { unique()? };
+        let inducing = self.inducing_for(|| n);
         if inducing {
             let why = match self.inference {
                 Inference::Auto => format!(
-                    "inference = \"auto\" chose inducing points (over {DENSE_STATE_LIMIT} unique states), which read [inducing]; set inference = \"dense\" to use them"
+                    "inference = \"auto\" chose inducing points ({}), which read [inducing]; set inference = \"dense\" to use them",
+                    self.auto.why_inducing(n, &self.advi)
                 ),
                 _ => "inducing points read [inducing]".into(),
             };
@@ -254,14 +343,13 @@ impl Resolve for GpPtrConfig {
             }
         } else {
             if self.inference == Inference::Dense {
-                let states = IdentityEncoder.encode(data.demos.stacked_obs().view())?;
-                check_dense_memory(ptrank_gp::ptr::merge_duplicates(states.view()).0.len())?;
+                check_dense_memory(n)?;
             }
             let why = "this fit is dense (set inference = \"inducing\" or --inducing M to use them)";
             refuse_unused(&self.inducing, &InducingConfig::default(), "inducing", why)?;
             if o.batch.is_some() {
                 return Err(Error::InvalidConfig(format!(
-                    "--batch applies to the inducing-point fit, and this fit is dense (at most {DENSE_STATE_LIMIT} unique states): add --inducing M, or drop --batch"
+                    "--batch applies to the inducing-point fit, and this fit is dense ({n} unique states, within [auto]): add --inducing M, or drop --batch"
                 )));
             }
             if let Some(it) = o.max_iterations {
@@ -303,11 +391,11 @@ fn fit_entry(text: Option<&str>, o: &Overrides, data: &FitData<'_>, seed: u64, r
     let mut notes = Vec::new();
     match (config.inference, r.inducing_points) {
         (Inference::Auto, Some(m)) => notes.push(format!(
-            "note: {} unique states > {DENSE_STATE_LIMIT}: fitted with {m} inducing points (--inducing M to choose, or inference = \"dense\" in the config)",
-            r.unique_states
+            "note: fitted with {m} inducing points: {} (--inducing M to choose, raise the [auto] bounds, or inference = \"dense\")",
+            config.auto.why_inducing(r.unique_states, &config.advi)
         )),
-        (Inference::Dense, None) if r.unique_states > DENSE_STATE_LIMIT => notes.push(format!(
-            "note: dense GP-PTR on {} unique states costs O(N³) per step and O(N²) memory; --inducing M is linear",
+        (Inference::Dense, None) if !config.auto.dense_fits(r.unique_states, &config.advi) => notes.push(format!(
+            "note: dense GP-PTR on {} unique states costs O(N³) per step and O(N²) memory (beyond what inference = \"auto\" would choose); --inducing M is linear",
             r.unique_states
         )),
         _ => {}

@@ -124,6 +124,19 @@ fn config_sections_a_mode_does_not_read_are_refused() {
     let inducing = Overrides { inducing: Some(5), ..Overrides::default() };
     refused("gp-ptr", "[advi]\nlearning_rate = 0.1\n", &inducing, &states, "advi");
     refused("gp-ptr", "[inducing]\nbatch = 32\n", &Overrides::default(), &states, "inducing");
+    // [auto] bounds are read by inference = "auto" only.
+    refused("gp-ptr", "inference = \"dense\"\n[auto]\nmax_gib = 2.0\n", &Overrides::default(), &states, "auto");
+    refused("gp-ptr", "[auto]\nmax_minutes = 5.0\n", &inducing, &states, "auto");
+    // When the bounds send auto to inducing points, the refusal of [advi] says why.
+    let entry = catalogue::learner("gp-ptr").unwrap();
+    let msg = (entry.resolve)(
+        Some("[auto]\nmax_minutes = 1e-12\n[advi]\nlearning_rate = 0.1\n"),
+        &Overrides::default(),
+        &FitData::new(&states),
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(msg.contains("[advi]") && msg.contains("max_minutes = 0.000000000001"), "{msg}");
     // The neural sections must be complete: start from a resolved config and change one key.
     let edited = |learner: &str, demos: &Demonstrations, section: &str, key: &str, value: toml::Value| {
         let entry = catalogue::learner(learner).unwrap();

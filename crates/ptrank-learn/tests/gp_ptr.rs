@@ -224,3 +224,36 @@ fn inducing_point_model_saves_and_loads_with_identical_predictions() {
     assert_eq!(old.inducing_posterior().unwrap().offsets.states.nrows(), 0);
     assert_eq!(old.reward_moments(x.view()).unwrap(), model.reward_moments(x.view()).unwrap());
 }
+
+#[test]
+fn auto_picks_dense_by_memory_and_projected_time() {
+    use ptrank_gp::ptr::AdviConfig;
+    use ptrank_learn::gp_ptr::AutoRule;
+    let advi = AdviConfig::default();
+    let rule = AutoRule::default();
+    // The reference machine's cost model: 0.21 GiB and 4.8 min at N = 2000.
+    let (gib, minutes) = AutoRule::dense_cost(2000, &advi);
+    assert!((gib - 0.2086).abs() < 1e-3 && (minutes - 4.8).abs() < 1e-9, "{gib} GiB, {minutes} min");
+    // N = 3000 (0.47 GiB, 16 min) stays dense; 3300 (21.6 min) is over the 20 minutes.
+    assert!(rule.dense_fits(3000, &advi) && !rule.dense_fits(3300, &advi));
+    // Either bound alone switches.
+    assert!(!AutoRule { max_gib: 0.4, ..rule.clone() }.dense_fits(3000, &advi));
+    assert!(AutoRule { max_minutes: 30.0, ..rule.clone() }.dense_fits(3300, &advi));
+    // A lower iteration cap shortens the projection; memory then binds (0.83 vs 1.06 GiB).
+    let short = AdviConfig { max_iterations: 100, ..advi.clone() };
+    assert!(rule.dense_fits(4000, &short) && !rule.dense_fits(4500, &short));
+
+    // End to end: bounds below a 40-state fit's cost switch it to inducing points.
+    let demos = exploratory_demos(2, 3);
+    assert!(!GpPtrConfig::default().uses_inducing(&demos).unwrap());
+    let mut cfg =
+        GpPtrConfig { auto: AutoRule { max_minutes: 1e-12, ..AutoRule::default() }, ..GpPtrConfig::default() };
+    cfg.inducing.points = 8;
+    cfg.inducing.max_iterations = 50;
+    assert!(cfg.uses_inducing(&demos).unwrap());
+    assert_eq!(cfg.fit(&demos, &mut rng_from_seed(1)).unwrap().report().inducing_points, Some(8));
+    for bad in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+        let cfg = GpPtrConfig { auto: AutoRule { max_gib: bad, ..AutoRule::default() }, ..GpPtrConfig::default() };
+        assert!(cfg.validate().unwrap_err().to_string().contains("max_gib"), "{bad}");
+    }
+}

@@ -3,9 +3,14 @@
 //! scale, fixed noise), walks one step toward the argmax of the upper confidence bound
 //! `μ + β σ` (β = 1), and re-plans every step — so it searches before it exploits. It stops at the
 //! goal or after a step cap.
+//!
+//! With `see_threshold > 0` the explorer cannot sense the target from afar: a visited cell whose
+//! true reward is below the threshold reads 0, so until it comes close to the goal its GP sees a
+//! flat reward and the upper confidence bound sends it to the least-known cells (a search), and
+//! only once a cell reads above the threshold does it climb.
 
 use ndarray::{Array1, Array2};
-use ptrank_core::Result;
+use ptrank_core::{Error, Result};
 use ptrank_envs::{Cell, GridAction, GridWorld};
 use ptrank_gp::{ExactGpConfig, KernelKind};
 use rand::{Rng, RngExt};
@@ -21,6 +26,9 @@ pub struct GpMpcExplorer {
     pub gp: ExactGpConfig,
     /// Most steps before giving up; `None` means `4 · size²`.
     pub max_steps: Option<usize>,
+    /// Smallest true reward the explorer can sense; a visited cell below it reads 0. 0 (the
+    /// default) senses every reward, however small.
+    pub see_threshold: f64,
 }
 
 impl Default for GpMpcExplorer {
@@ -35,14 +43,39 @@ impl Default for GpMpcExplorer {
                 ..ExactGpConfig::default()
             },
             max_steps: None,
+            see_threshold: 0.0,
         }
     }
 }
 
 impl GpMpcExplorer {
+    /// Checks the settings.
+    pub fn validate(&self) -> Result<()> {
+        if !(self.beta.is_finite() && self.beta >= 0.0) {
+            return Err(Error::InvalidConfig(format!("explorer: beta = {} must be finite and ≥ 0", self.beta)));
+        }
+        if !(self.see_threshold.is_finite() && self.see_threshold >= 0.0) {
+            return Err(Error::InvalidConfig(format!(
+                "explorer: see_threshold = {} must be finite and ≥ 0",
+                self.see_threshold
+            )));
+        }
+        if self.max_steps == Some(0) {
+            return Err(Error::InvalidConfig("explorer: max_steps must be at least 1".into()));
+        }
+        Ok(())
+    }
+
+    /// The reward the explorer reads at a visited cell.
+    fn sensed(&self, world: &GridWorld, c: Cell) -> f64 {
+        let r = world.reward(c);
+        if r >= self.see_threshold { r } else { 0.0 }
+    }
+
     /// Walks from `start` until the goal (or the step cap); returns the visited cells in order,
     /// the start included.
     pub fn demonstrate(&self, world: &GridWorld, start: Cell, rng: &mut dyn Rng) -> Result<Vec<Cell>> {
+        self.validate()?;
         let cells = world.cells();
         let grid = GridWorld::observe_all(&cells).mapv(f64::from);
         let cap = self.max_steps.unwrap_or(4 * world.size * world.size);
@@ -54,16 +87,23 @@ impl GpMpcExplorer {
                 (seen.len(), 2),
                 |(i, k)| if k == 0 { seen[i].0 as f64 } else { seen[i].1 as f64 },
             );
-            let y: Array1<f64> = seen.iter().map(|&c| world.reward(c)).collect();
+            let y: Array1<f64> = seen.iter().map(|&c| self.sensed(world, c)).collect();
             let gp = self.gp.fit(x.view(), y.view())?;
             let (mean, var) = gp.predict(grid.view())?;
             let ucb: Vec<f64> = mean.iter().zip(&var).map(|(m, v)| m + self.beta * v.sqrt()).collect();
-            let best = ucb.iter().copied().fold(f64::NEG_INFINITY, f64::max);
             // Ties (common early on, when many cells are equally unknown) break at random, and
             // between equals the nearest wins so the walk does not oscillate.
             let dist = |c: Cell| c.0.abs_diff(here.0) + c.1.abs_diff(here.1);
+            // While every reading is 0 (nothing sensed yet, only possible with `see_threshold >
+            // 0`) a visited cell has nothing more to show: the search goes to unvisited cells.
+            // (A GP fitted to zeros takes its longest length scale, and its variance at a
+            // visited cell can then exceed that at an unvisited one between visited cells.)
+            let blind = y.iter().all(|&v| v == 0.0);
+            let open = |c: &Cell| !blind || !seen.contains(c);
+            let best =
+                cells.iter().zip(&ucb).filter(|(c, _)| open(c)).map(|(_, u)| *u).fold(f64::NEG_INFINITY, f64::max);
             let candidates: Vec<Cell> =
-                cells.iter().zip(&ucb).filter(|(_, u)| **u >= best - 1e-9).map(|(c, _)| *c).collect();
+                cells.iter().zip(&ucb).filter(|(c, u)| open(c) && **u >= best - 1e-9).map(|(c, _)| *c).collect();
             let nearest = candidates.iter().map(|&c| dist(c)).min().unwrap_or(0);
             let near: Vec<Cell> = candidates.into_iter().filter(|&c| dist(c) == nearest).collect();
             let target = near[rng.random_range(0..near.len())];
@@ -114,6 +154,49 @@ mod tests {
                 assert!(w[0].0.abs_diff(w[1].0) + w[0].1.abs_diff(w[1].1) <= 1);
             }
         }
+    }
+
+    #[test]
+    fn a_blind_explorer_searches_unvisited_cells_until_it_steps_on_the_goal() {
+        // Above the peak nothing is ever sensed: the walk is a pure search. It must end at the
+        // goal within the cap in every world (a search that returned to visited cells got stuck
+        // in 15 % of demonstrations before), and its first visits cover new ground: the cells
+        // it has seen grow by one at least every `size` steps on average.
+        let mut rng = rng_from_seed(8);
+        let explorer = GpMpcExplorer { see_threshold: 2.0, ..GpMpcExplorer::default() };
+        let (mut frames, mut distinct) = (0, 0);
+        for _ in 0..12 {
+            let world = GridWorld::random(6, &mut rng);
+            let start = loop {
+                let c = world.random_cell(&mut rng);
+                if c != world.goal {
+                    break c;
+                }
+            };
+            let path = explorer.demonstrate(&world, start, &mut rng).unwrap();
+            assert_eq!(*path.last().unwrap(), world.goal, "stopped after {} frames", path.len());
+            frames += path.len();
+            distinct += path.iter().collect::<std::collections::BTreeSet<_>>().len();
+        }
+        assert!(frames < 6 * distinct, "{frames} frames for {distinct} distinct cells");
+    }
+
+    #[test]
+    fn a_threshold_hides_small_rewards_only() {
+        let world = GridWorld { size: 8, goal: (4, 4), peak: 1.0, width: 1.5 };
+        let e = GpMpcExplorer { see_threshold: 0.75, ..GpMpcExplorer::default() };
+        assert_eq!(e.sensed(&world, (4, 4)), 1.0);
+        assert_eq!(e.sensed(&world, (4, 5)), world.reward((4, 5)));
+        assert!(world.reward((5, 5)) > 0.6);
+        assert_eq!(e.sensed(&world, (5, 5)), 0.0);
+        assert_eq!(GpMpcExplorer::default().sensed(&world, (0, 0)), world.reward((0, 0)));
+        for bad in [-0.1, f64::NAN, f64::INFINITY] {
+            let e = GpMpcExplorer { see_threshold: bad, ..GpMpcExplorer::default() };
+            let err = e.demonstrate(&world, (0, 0), &mut rng_from_seed(0)).unwrap_err().to_string();
+            assert!(err.contains("see_threshold"), "{err}");
+        }
+        let e = GpMpcExplorer { max_steps: Some(0), ..GpMpcExplorer::default() };
+        assert!(e.validate().unwrap_err().to_string().contains("max_steps"));
     }
 
     #[test]

@@ -87,14 +87,14 @@ impl Default for UltrasoundStudy {
             trials: 15,
             scan: BayesOptConfig::default(),
         };
-        // CPU-sized training (the paper's 100 epochs over 50 000 pairs take days on two cores;
-        // docs/PERFORMANCE.md): one comparison per frame, a few epochs.
+        // CPU-sized training of the nets (the paper's 100 epochs over 50 000 pairs take days on
+        // two cores; docs/PERFORMANCE.md): about one comparison per frame, a few epochs. The GP
+        // learners keep the paper's 10 comparisons per frame (GP-PTR's default).
         s.vae.train.epochs = 8;
         s.ml_ptr.images.epochs = 3;
         s.ml_ptr.pairs.count = Some(4000);
         s.ml_ptr_vae.train.epochs = 3;
         s.ml_ptr_vae.pairs.count = Some(4000);
-        s.latent.gp_ptr.pairs.count = Some(8000);
         s.latent.trex.epochs = 200;
         s.scan.grid = [11, 11, 7];
         s.scan.random_candidates = 300;
