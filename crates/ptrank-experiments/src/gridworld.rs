@@ -265,6 +265,21 @@ impl GridStudy {
         }
         self.explorer.validate().context("explorer")?;
         self.searcher.validate().context("searcher")?;
+        // Each demonstrator reads its own section; a changed section another one ignores is an
+        // error (a resolved config.toml holds both at their values, which pass when unchanged).
+        let defaults = GridStudy::default();
+        for (name, section, default, reader) in [
+            ("explorer", &self.explorer, &defaults.explorer, Demonstrator::Exploratory),
+            ("searcher", &self.searcher, &defaults.searcher, Demonstrator::Searching),
+        ] {
+            if section != default && self.demonstrator != reader {
+                bail!(
+                    "the [{name}] settings are not used: they are read by --demonstrator {} only, and this study's demonstrator is {}",
+                    reader.name(),
+                    self.demonstrator.name()
+                );
+            }
+        }
         Ok(())
     }
 
@@ -805,7 +820,15 @@ mod tests {
         }
         let (o, e, s) = (distinct["optimal"], distinct["exploratory"], distinct["searching"]);
         assert!(e > o && s > 2 * e, "distinct cells: optimal {o}, exploratory {e}, searching {s}");
-        // The searcher's setting is its own: the exploratory demonstrator still senses everything.
+        // The searcher's setting is its own: the exploratory demonstrator still senses everything,
+        // and a changed section the study's demonstrator does not read is refused.
+        let mut changed = GridStudy { demonstrator: Demonstrator::Exploratory, ..GridStudy::default() };
+        changed.searcher.see_threshold = 0.9;
+        assert!(changed.validate().unwrap_err().to_string().contains("[searcher] settings are not used"));
+        changed.demonstrator = Demonstrator::Searching;
+        changed.validate().unwrap();
+        changed.explorer.beta = 2.0;
+        assert!(changed.validate().unwrap_err().to_string().contains("[explorer]"));
         let d = GridStudy::default();
         assert_eq!(d.explorer.see_threshold, 0.0);
         assert_eq!(d.searcher, GpMpcExplorer { see_threshold: SEARCHER_SEE_THRESHOLD, ..d.explorer.clone() });

@@ -285,11 +285,8 @@ impl RewardLearner for GpPtrConfig {
 impl GpPtrConfig {
     /// Whether a fit on `demos` uses inducing points.
     pub fn uses_inducing(&self, demos: &Demonstrations) -> Result<bool> {
-        if self.inference != Inference::Auto {
-            return Ok(self.inducing_for(|| 0));
-        }
-        let states = IdentityEncoder.encode(demos.stacked_obs().view())?;
-        Ok(self.inducing_for(|| ptrank_gp::ptr::merge_duplicates(states.view()).0.len()))
+        let n = if self.inference == Inference::Auto { unique_states(demos)? } else { 0 };
+        Ok(self.inducing_for(|| n))
     }
 
     /// The mode [`GpPtrConfig::inference`] picks, counting the unique states only for `Auto`.
@@ -320,11 +317,7 @@ impl Resolve for GpPtrConfig {
             let why = format!("inference = \"{}\" (the bounds are for \"auto\")", self.inference.name());
             refuse_unused(&self.auto, &AutoRule::default(), "auto", &why)?;
         }
-        let unique = || -> Result<usize> {
-            let states = IdentityEncoder.encode(data.demos.stacked_obs().view())?;
-            Ok(ptrank_gp::ptr::merge_duplicates(states.view()).0.len())
-        };
-        let n = if self.inference == Inference::Inducing { 0 } else { unique()? };
+        let n = if self.inference == Inference::Inducing { 0 } else { unique_states(data.demos)? };
         let inducing = self.inducing_for(|| n);
         if inducing {
             let why = match self.inference {
@@ -358,6 +351,12 @@ impl Resolve for GpPtrConfig {
         }
         self.validate()
     }
+}
+
+/// The number of distinct states in `demos` (what the GP's matrices are sized by).
+fn unique_states(demos: &Demonstrations) -> Result<usize> {
+    let states = IdentityEncoder.encode(demos.stacked_obs().view())?;
+    Ok(ptrank_gp::ptr::merge_duplicates(states.view()).0.len())
 }
 
 /// Refuses a dense fit whose `N × N` matrices cannot fit: about 7 of them are live per step
