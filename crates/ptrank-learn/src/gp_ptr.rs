@@ -362,7 +362,7 @@ fn unique_states(demos: &Demonstrations) -> Result<usize> {
 /// Refuses a dense fit whose `N × N` matrices cannot fit: about 7 of them are live per step
 /// (215 MiB measured at N = 2000, docs/PERFORMANCE.md), bounded by `PTRANK_MAX_ARRAY_BYTES`.
 fn check_dense_memory(unique_states: usize) -> Result<()> {
-    let need = 7.0 * 8.0 * (unique_states as f64).powi(2);
+    let need = DENSE_BYTES_PER_STATE2 * (unique_states as f64).powi(2);
     let limit = ptrank_core::io::npz::max_array_bytes() as f64;
     if need > limit {
         let gib = |b: f64| b / f64::from(1u32 << 30);
