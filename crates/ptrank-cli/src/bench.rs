@@ -112,7 +112,8 @@ pub struct InducingBenchArgs {
     /// Seed of data, comparisons and fit.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Output folder (timing.json).
+    /// Output folder (timing.json, rewards.csv, full_elbo.csv: the full-data ELBO at every
+    /// convergence window).
     #[arg(long)]
     pub out: PathBuf,
 }
@@ -184,14 +185,16 @@ struct InducingTiming {
     fit_s: f64,
     s_per_iter: f64,
     final_elbo: f64,
+    /// The full-data ELBO at the returned parameters (the convergence check's last value).
+    final_full_elbo: Option<f64>,
     peak_rss_mib: Option<f64>,
     spearman_vs_truth: Option<f64>,
     dense_fit_s: Option<f64>,
     spearman_vs_dense: Option<f64>,
     /// The dense fit's final ELBO (mean of its last 100 estimates).
     dense_final_elbo: Option<f64>,
-    /// `|inducing − dense| / |dense|`, the inducing ELBO with the `½(N + 1)(1 + ln 2π)` its
-    /// objective leaves out (the hyperparameter entropies' constants) added back.
+    /// `|inducing − dense| / |dense|`, the inducing full-data ELBO with the `½(N + 1)(1 + ln 2π)`
+    /// its objective leaves out (the hyperparameter entropies' constants) added back.
     elbo_relative_gap: Option<f64>,
 }
 
@@ -235,7 +238,8 @@ fn run_inducing(args: &InducingBenchArgs) -> Result<()> {
         (None, None, None)
     };
     let r = model.report();
-    let comparable = r.final_elbo + 0.5 * (r.unique_states + 1) as f64 * (1.0 + (2.0 * std::f64::consts::PI).ln());
+    let comparable = r.full_elbo.unwrap_or(r.final_elbo)
+        + 0.5 * (r.unique_states + 1) as f64 * (1.0 + (2.0 * std::f64::consts::PI).ln());
     let timing = InducingTiming {
         n_states: r.unique_states,
         dim: args.dim,
@@ -247,6 +251,7 @@ fn run_inducing(args: &InducingBenchArgs) -> Result<()> {
         fit_s,
         s_per_iter: fit_s / r.iterations.max(1) as f64,
         final_elbo: r.final_elbo,
+        final_full_elbo: r.full_elbo,
         peak_rss_mib: peak,
         spearman_vs_truth: rho_truth,
         dense_fit_s,
@@ -260,6 +265,11 @@ fn run_inducing(args: &InducingBenchArgs) -> Result<()> {
         out.push_str(&format!("{v}\n"));
     }
     write_text(&args.out.join("rewards.csv"), &out)?;
+    let mut checks = String::from("step,full_elbo\n");
+    for (step, v) in model.inducing_posterior().map(|q| q.full_elbo_trace.as_slice()).unwrap_or(&[]) {
+        checks.push_str(&format!("{step},{v}\n"));
+    }
+    write_text(&args.out.join("full_elbo.csv"), &checks)?;
     write_text(&args.out.join("timing.json"), &serde_json::to_string_pretty(&timing)?)?;
     println!("{}", serde_json::to_string(&timing)?);
     Ok(())

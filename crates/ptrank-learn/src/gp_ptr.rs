@@ -173,6 +173,10 @@ pub struct FitReport {
     pub converged: bool,
     /// Mean ELBO estimate over the last 100 iterations.
     pub final_elbo: f64,
+    /// The full-data ELBO at the returned parameters (inducing-point fits: its convergence
+    /// check's last value, same constants left out as `final_elbo`).
+    #[serde(default)]
+    pub full_elbo: Option<f64>,
     /// Posterior median of the length scale.
     pub lengthscale: f64,
     /// Inducing points, when the inducing-point variant was fitted.
@@ -246,7 +250,12 @@ impl GpPtrConfig {
         let rows: Vec<(usize, usize, bool)> =
             comparisons.iter().map(|c| (offsets[c.demo] + c.t1, offsets[c.demo] + c.t2, c.g)).collect();
         let inducing = self.inducing_for(|| ptrank_gp::ptr::merge_duplicates(states.view()).0.len());
-        let report = |n: usize, trace: &[f64], converged: bool, log_l: f64, inducing_points: Option<usize>| {
+        let report = |n: usize,
+                      trace: &[f64],
+                      converged: bool,
+                      log_l: f64,
+                      inducing_points: Option<usize>,
+                      full_elbo: Option<f64>| {
             let tail = &trace[trace.len().saturating_sub(100)..];
             FitReport {
                 frames: demos.total_frames(),
@@ -255,6 +264,7 @@ impl GpPtrConfig {
                 iterations: trace.len(),
                 converged,
                 final_elbo: tail.iter().sum::<f64>() / tail.len().max(1) as f64,
+                full_elbo,
                 lengthscale: log_l.exp(),
                 inducing_points,
             }
@@ -262,12 +272,13 @@ impl GpPtrConfig {
         let (predictor, report) = if inducing {
             let problem = PtrProblem::without_distances(states.view(), &rows)?;
             let q = fit_inducing(&problem, &self.priors, &self.inducing, rng, observer)?;
-            let r = report(problem.n(), &q.elbo_trace, q.converged, q.log_lengthscale.0, Some(q.z.nrows()));
+            let full = q.full_elbo_trace.last().map(|c| c.1);
+            let r = report(problem.n(), &q.elbo_trace, q.converged, q.log_lengthscale.0, Some(q.z.nrows()), full);
             (Predictor::Inducing(InducingPredictor::new(q, self.inducing.jitter)?), r)
         } else {
             let problem = PtrProblem::new(states.view(), &rows)?;
             let q = fit_ptr(&problem, &self.priors, &self.advi, rng, observer)?;
-            let r = report(problem.n(), &q.elbo_trace, q.converged, q.log_lengthscale.0, None);
+            let r = report(problem.n(), &q.elbo_trace, q.converged, q.log_lengthscale.0, None, None);
             (Predictor::Dense(PtrPredictor::new(q)?), r)
         };
         Ok(GpPtr { config: self.clone(), obs_shape: demos.obs_shape().to_vec(), predictor, report })
@@ -412,7 +423,8 @@ fn fit_entry(text: Option<&str>, o: &Overrides, data: &FitData<'_>, seed: u64, r
         start.elapsed().as_secs_f64()
     )];
     if let Some(m) = r.inducing_points {
-        summary.push(format!("inducing points: {m}, {} comparisons per step", config.inducing.batch));
+        let full = r.full_elbo.map(|v| format!("; full-data ELBO {v:.3}")).unwrap_or_default();
+        summary.push(format!("inducing points: {m}, {} comparisons per step{full}", config.inducing.batch));
     }
     Ok(Fitted { config_toml: to_toml(&config)?, model: model.into(), summary, notes, stopped_early: false })
 }
@@ -565,6 +577,7 @@ impl GpPtr {
                 log_noise_mean,
                 offsets,
                 elbo_trace,
+                full_elbo_trace: Vec::new(),
                 converged: report.converged,
             };
             let predictor = InducingPredictor::new(posterior, config.inducing.jitter)

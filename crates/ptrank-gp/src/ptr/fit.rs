@@ -174,14 +174,14 @@ pub fn fit_ptr(
         tolerance: config.tolerance,
         label: "ADVI",
     };
-    let (final_params, trace, converged) = stochastic_ascent(params, &schedule, observer, |params| {
+    let run = stochastic_ascent(params, &schedule, observer, None, |params| {
         let eps = elbo.draw_eps(config.family, config.mc_samples, probes, rng);
         match config.family {
             Family::MeanField => elbo.mean_field(params, &eps),
             Family::FullRank => elbo.full_rank(params, &eps),
         }
     })?;
-    Ok(posterior_from(problem, priors, config.family, &final_params, trace, converged))
+    Ok(posterior_from(problem, priors, config.family, &run.params, run.trace, run.converged))
 }
 
 /// How [`stochastic_ascent`] steps and when it stops.
@@ -195,17 +195,39 @@ pub(crate) struct Schedule {
     pub(crate) label: &'static str,
 }
 
+/// A deterministic objective that [`stochastic_ascent`] checks convergence on.
+pub(crate) type Check<'a> = dyn FnMut(&[f64]) -> Result<f64> + 'a;
+
+/// What [`stochastic_ascent`] returns.
+pub(crate) struct Ascent {
+    /// The Polyak average of the last complete window (the last iterate for fits shorter than
+    /// one window).
+    pub(crate) params: Vec<f64>,
+    /// The estimate at every step.
+    pub(crate) trace: Vec<f64>,
+    /// Whether the convergence check stopped the ascent.
+    pub(crate) converged: bool,
+    /// `(steps, value)` of the deterministic check at the end of every window, when one was
+    /// given.
+    pub(crate) checks: Vec<(usize, f64)>,
+}
+
 /// Maximises a stochastic objective from `params`: `step` returns an estimate and its gradient
-/// at the current parameters. Reports progress, stops on the noise-aware convergence check
-/// (see [`WindowStats::flat_after`]), and returns the Polyak average of the last complete
-/// window (the last iterate for fits shorter than one window), the estimate at every step, and
-/// whether the check stopped it.
+/// at the current parameters. Reports progress and stops on a convergence check at the end of
+/// every window:
+/// - without `check`, the noise-aware test of the window means of the estimates
+///   ([`WindowStats::flat_after`]);
+/// - with `check` (a deterministic objective, e.g. the full-data ELBO at fixed draws), its value
+///   at the window's averaged parameters: two windows in a row that raise it by less than
+///   `tolerance × (|value| + 1)` stop the ascent. Minibatch estimates are too noisy for the
+///   first test at scale: it fires while the full-data ELBO still rises (docs/PERFORMANCE.md).
 pub(crate) fn stochastic_ascent(
     mut params: Vec<f64>,
     schedule: &Schedule,
     observer: &mut dyn Observer,
+    mut check: Option<&mut Check<'_>>,
     mut step: impl FnMut(&[f64]) -> Result<(f64, Vec<f64>)>,
-) -> Result<(Vec<f64>, Vec<f64>, bool)> {
+) -> Result<Ascent> {
     let mut opt = Optimizer::new(schedule.optimizer, schedule.learning_rate, params.len());
     let mut trace = Vec::with_capacity(schedule.max_iterations.min(100_000));
     let mut window_sum = vec![0.0; params.len()];
@@ -214,6 +236,7 @@ pub(crate) fn stochastic_ascent(
     let mut prev_window: Option<WindowStats> = None;
     let mut flat_windows = 0usize;
     let mut converged = false;
+    let mut checks = Vec::new();
     let report_every = (schedule.max_iterations / 200).max(1);
     for it in 0..schedule.max_iterations {
         let (value, grad) = step(&params)?;
@@ -232,20 +255,28 @@ pub(crate) fn stochastic_ascent(
             last_avg = window_sum.iter().map(|s| s / window_count as f64).collect();
             window_sum.iter_mut().for_each(|s| *s = 0.0);
             window_count = 0;
-            let stats = WindowStats::of(&trace[trace.len() - schedule.window..]);
-            if let Some(prev) = prev_window
-                && schedule.tolerance > 0.0
-                && stats.flat_after(&prev, schedule.tolerance)
-            {
-                flat_windows += 1;
+            let flat = if let Some(f) = check.as_mut() {
+                let v = f(&last_avg)?;
+                if !v.is_finite() {
+                    return Err(Error::Diverged(format!(
+                        "the convergence check's objective became non-finite at iteration {it}; try a smaller learning_rate"
+                    )));
+                }
+                let flat = checks.last().is_some_and(|&(_, prev)| v - prev < schedule.tolerance * (v.abs() + 1.0));
+                checks.push((it + 1, v));
+                flat
             } else {
-                flat_windows = 0;
-            }
+                let stats = WindowStats::of(&trace[trace.len() - schedule.window..]);
+                let flat = prev_window.as_ref().is_some_and(|prev| stats.flat_after(prev, schedule.tolerance));
+                prev_window = Some(stats);
+                flat
+            };
+            flat_windows = if flat && schedule.tolerance > 0.0 { flat_windows + 1 } else { 0 };
             converged = flat_windows >= 2;
-            prev_window = Some(stats);
         }
         let stop = if it % report_every == 0 || converged {
-            let values = [("elbo", value)];
+            let full = checks.last().map(|c| ("full_elbo", c.1));
+            let values: Vec<(&'static str, f64)> = std::iter::once(("elbo", value)).chain(full).collect();
             observer.observe(&Progress { iteration: it + 1, total: schedule.max_iterations, values: &values })
         } else {
             Control::Continue
@@ -255,14 +286,15 @@ pub(crate) fn stochastic_ascent(
         }
     }
     let final_params = if trace.len() >= schedule.window { last_avg } else { params };
+    let full = checks.last().map(|c| format!(", full-data ELBO {:.3}", c.1)).unwrap_or_default();
     observer.finish(&format!(
-        "{} {} after {} iterations, ELBO {:.3}",
+        "{} {} after {} iterations, ELBO {:.3}{full}",
         schedule.label,
         if converged { "converged" } else { "stopped" },
         trace.len(),
         trace.last().copied().unwrap_or(f64::NAN)
     ));
-    Ok((final_params, trace, converged))
+    Ok(Ascent { params: final_params, trace, converged, checks })
 }
 
 /// Mean and variance of the ELBO estimates of one convergence window.

@@ -75,9 +75,14 @@ pub struct InducingConfig {
     pub max_iterations: usize,
     /// Gauss–Hermite nodes.
     pub quadrature_nodes: usize,
-    /// Steps per convergence window.
+    /// Fewest steps per convergence window; a window is also at least one pass over the
+    /// comparisons in expectation (`⌈P / B⌉` steps), so that every state's parameters have
+    /// moved between two checks.
     pub window: usize,
-    /// Relative tolerance of the convergence check (as for dense ADVI); 0 disables it.
+    /// Relative tolerance of the convergence check: stop after two windows in a row that raise
+    /// the full-data ELBO (all comparisons, at the window's averaged parameters, one draw of the
+    /// hyperparameters fixed for the whole fit) by less than `tolerance × (|ELBO| + 1)`; 0
+    /// disables it (every step runs; the full-data ELBO is still evaluated at every window).
     pub tolerance: f64,
     /// Jitter added to the diagonal of `K_zz`.
     pub jitter: f64,
@@ -418,6 +423,26 @@ impl<'a> InducingElbo<'a> {
         Ok((value, grad))
     }
 
+    /// The ELBO on every comparison at `p`, at the hyperparameter draws of `d` (its batch
+    /// unused), without gradients: the likelihood in chunks of [`FULL_VALUE_CHUNK`]
+    /// comparisons, so memory stays `O(chunk · M)`. Its value is [`InducingElbo::eval`]'s with
+    /// all comparisons as the batch.
+    pub fn full_value(&self, p: &[f64], d: &Draws) -> Result<f64> {
+        let lay = self.lay;
+        let rest = Draws { eps_l: d.eps_l, eps_s: d.eps_s.clone(), batch: Vec::new() };
+        let mut value = self.eval(p, &rest)?.0;
+        let ul = p[Layout::M_L] + p[Layout::W_L].exp() * d.eps_l;
+        let s = self.s_matrix(p);
+        let t2: Vec<f64> = p[lay.w_e()].iter().map(|w| (2.0 * w).exp()).collect();
+        let all: Vec<usize> = (0..self.problem.pairs.len()).collect();
+        let share = 1.0 / all.len().max(1) as f64;
+        for chunk in all.chunks(FULL_VALUE_CHUNK) {
+            // `likelihood` scales a batch by P / B; undo it so the chunks add to the full sum.
+            value += self.likelihood(ul, p, &s, &p[lay.e()], &t2, chunk, false)?.0 * chunk.len() as f64 * share;
+        }
+        Ok(value)
+    }
+
     /// Starting parameters: `l` at its prior mode, noise 1, `q(v)` at the prior scaled by 0.1,
     /// the offsets at their prior given noise 1 (`eᵢ = 0`, `tᵢ = 1`).
     fn initial(&self) -> Vec<f64> {
@@ -434,6 +459,9 @@ impl<'a> InducingElbo<'a> {
         p
     }
 }
+
+/// Comparisons per chunk of [`InducingElbo::full_value`].
+const FULL_VALUE_CHUNK: usize = 2048;
 
 /// The Cholesky factor of `K_zz + jitter·I`.
 fn kzz_cholesky(z: &Array2<f64>, k: Kernel, jitter: f64) -> Result<Cholesky> {
@@ -523,6 +551,9 @@ pub struct InducingPosterior {
     pub offsets: StateOffsets,
     /// ELBO estimate at every step.
     pub elbo_trace: Vec<f64>,
+    /// `(steps, full-data ELBO)` at the end of every convergence window (empty in model
+    /// folders: not stored).
+    pub full_elbo_trace: Vec<(usize, f64)>,
     /// Whether the convergence check stopped the fit.
     pub converged: bool,
 }
@@ -566,14 +597,19 @@ pub fn fit_inducing(
         optimizer: OptimizerKind::Adam,
         learning_rate: config.learning_rate,
         max_iterations: config.max_iterations,
-        window: config.window,
+        window: config.window.max(problem.pairs.len().div_ceil(batch)),
         tolerance: config.tolerance,
         label: "inducing-point ADVI",
     };
-    let (p, trace, converged) = stochastic_ascent(elbo.initial(), &schedule, observer, |params| {
+    // The convergence check's draws, fixed for the whole fit: between two checks only the
+    // parameters change, so a rise is the ELBO's, not the draws' noise.
+    let fixed = elbo.draw(0, rng);
+    let mut check = |params: &[f64]| elbo.full_value(params, &fixed);
+    let run = stochastic_ascent(elbo.initial(), &schedule, observer, Some(&mut check), |params| {
         let d = elbo.draw(batch, rng);
         elbo.eval(params, &d)
     })?;
+    let (p, trace, converged) = (run.params, run.trace, run.converged);
     let lay = elbo.lay;
     let s = elbo.s_matrix(&p);
     Ok(InducingPosterior {
@@ -589,6 +625,7 @@ pub fn fit_inducing(
             sd: p[lay.w_e()].iter().map(|w| w.exp()).collect(),
         },
         elbo_trace: trace,
+        full_elbo_trace: run.checks,
         converged,
     })
 }
@@ -717,6 +754,47 @@ mod tests {
         }
         let mean = total / draws as f64;
         assert!((mean - full).abs() < 0.01 * full.abs(), "minibatch mean {mean} vs full {full}");
+    }
+
+    #[test]
+    fn full_value_is_the_elbo_on_every_comparison_across_chunks() {
+        let prob = problem(600, 2, 3);
+        assert!(prob.pairs.len() > FULL_VALUE_CHUNK, "the comparisons must span more than one chunk");
+        let mut rng = rng_from_seed(4);
+        let z = kmeans_inducing(prob.x.view(), 8, 3, &mut rng);
+        let elbo = InducingElbo::new(&prob, PtrPriors::default(), z, 20, 1e-6);
+        let p: Vec<f64> = (0..elbo.len()).map(|i| ((i as f64) * 0.37).cos() * 0.3).collect();
+        let d = elbo.draw_full(&mut rng);
+        let (whole, _) = elbo.eval(&p, &d).unwrap();
+        let chunked = elbo.full_value(&p, &d).unwrap();
+        assert!((whole - chunked).abs() < 1e-9 * whole.abs(), "one batch {whole} vs chunks {chunked}");
+    }
+
+    #[test]
+    fn the_convergence_check_waits_for_the_full_data_elbo() {
+        // 12 000 comparisons, 32 per step: a state's parameters see a comparison only every
+        // ~60 steps, and the minibatch ELBO is scaled by P / B = 375.
+        let prob = problem(3000, 2, 4);
+        let priors = PtrPriors::default();
+        let cfg = InducingConfig { points: 16, batch: 32, max_iterations: 50_000, ..InducingConfig::default() };
+        let stop = fit_inducing(&prob, &priors, &cfg, &mut rng_from_seed(5), &mut Silent).unwrap();
+        assert!(stop.converged, "no stop in {} steps", stop.elbo_trace.len());
+        let steps: Vec<usize> = stop.full_elbo_trace.iter().map(|c| c.0).collect();
+        assert!(steps.windows(2).all(|w| w[1] - w[0] == prob.pairs.len().div_ceil(32)), "{steps:?}");
+        // The same fit (same seed, so the same path) run three times as long.
+        let longer = InducingConfig { tolerance: 0.0, max_iterations: 3 * stop.elbo_trace.len(), ..cfg };
+        let long = fit_inducing(&prob, &priors, &longer, &mut rng_from_seed(5), &mut Silent).unwrap();
+        assert_eq!(long.full_elbo_trace[..steps.len()], stop.full_elbo_trace[..]);
+        // After the stop the full-data ELBO rises by less than the tolerance per window, on
+        // average over twice as many windows as the fit ran.
+        let (at_stop, after) = (stop.full_elbo_trace.last().unwrap().1, long.full_elbo_trace.last().unwrap().1);
+        let per_window = (after - at_stop) / (long.full_elbo_trace.len() - steps.len()) as f64;
+        assert!(
+            per_window < cfg.tolerance * at_stop.abs(),
+            "stopped at {} steps with full-data ELBO {at_stop:.2}; {} steps reach {after:.2} ({per_window:.3} per window)",
+            stop.elbo_trace.len(),
+            long.elbo_trace.len()
+        );
     }
 
     #[test]
