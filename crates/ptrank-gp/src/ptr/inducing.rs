@@ -71,7 +71,8 @@ pub struct InducingConfig {
     pub kmeans_iterations: usize,
     /// Adam learning rate.
     pub learning_rate: f64,
-    /// Most steps.
+    /// Most steps: a bound on time, since the full-data check stops most fits first (at 10⁵
+    /// states the full-data ELBO still rises after 20 000 steps; docs/PERFORMANCE.md).
     pub max_iterations: usize,
     /// Gauss–Hermite nodes.
     pub quadrature_nodes: usize,
@@ -95,7 +96,7 @@ impl Default for InducingConfig {
             batch: 256,
             kmeans_iterations: 10,
             learning_rate: 0.02,
-            max_iterations: 5000,
+            max_iterations: 20_000,
             quadrature_nodes: crate::quadrature::DEFAULT_QUADRATURE_NODES,
             window: 100,
             tolerance: 1e-4,
