@@ -461,6 +461,9 @@ impl<'a> InducingElbo<'a> {
     }
 }
 
+/// States per block of [`InducingPredictor::predict`].
+const PREDICT_BLOCK: usize = 4096;
+
 /// Comparisons per chunk of [`InducingElbo::full_value`].
 const FULL_VALUE_CHUNK: usize = 2048;
 
@@ -685,16 +688,26 @@ impl InducingPredictor {
         }
         let k = Kernel { kind: post.priors.kernel, log_lengthscale: post.log_lengthscale.0, log_variance: 0.0 };
         let (m, n) = (post.z.nrows(), x.nrows());
-        let kzx = Mat::from_fn(m, n, |r, c| k.eval(sq_dist(post.z.row(r), x.row(c)).sqrt()));
-        let a = self.chol.solve_lower(&kzx);
         let s = Mat::from_fn(m, m, |i, j| post.scale[[i, j]]);
-        let b = s.transpose() * &a;
-        let mean = Array1::from_shape_fn(n, |c| (0..m).map(|r| a[(r, c)] * post.mean[r]).sum());
-        let var = Array1::from_shape_fn(n, |c| {
-            let (a2, b2): (f64, f64) =
-                (0..m).fold((0.0, 0.0), |(x2, y2), r| (x2 + a[(r, c)] * a[(r, c)], y2 + b[(r, c)] * b[(r, c)]));
-            (1.0 - a2).max(0.0) + b2
-        });
+        let (mut mean, mut var) = (Array1::zeros(n), Array1::zeros(n));
+        // In blocks of rows, so memory stays O(block · M) however many states are asked for
+        // (10⁵ states at M = 256 would otherwise hold three 200 MB matrices).
+        for start in (0..n).step_by(PREDICT_BLOCK) {
+            let rows = PREDICT_BLOCK.min(n - start);
+            let kzx = Mat::from_fn(m, rows, |r, c| k.eval(sq_dist(post.z.row(r), x.row(start + c)).sqrt()));
+            let a = self.chol.solve_lower(&kzx);
+            let b = s.transpose() * &a;
+            for c in 0..rows {
+                let (mut mu, mut a2, mut b2) = (0.0, 0.0, 0.0);
+                for r in 0..m {
+                    mu += a[(r, c)] * post.mean[r];
+                    a2 += a[(r, c)] * a[(r, c)];
+                    b2 += b[(r, c)] * b[(r, c)];
+                }
+                mean[start + c] = mu;
+                var[start + c] = (1.0 - a2).max(0.0) + b2;
+            }
+        }
         Ok((mean, var))
     }
 }
@@ -796,6 +809,21 @@ mod tests {
             stop.elbo_trace.len(),
             long.elbo_trace.len()
         );
+    }
+
+    #[test]
+    fn prediction_in_blocks_is_prediction_row_by_row() {
+        let prob = problem(60, 2, 6);
+        let cfg = InducingConfig { points: 8, batch: 32, max_iterations: 300, ..InducingConfig::default() };
+        let post = fit_inducing(&prob, &PtrPriors::default(), &cfg, &mut rng_from_seed(7), &mut Silent).unwrap();
+        let pred = InducingPredictor::new(post, cfg.jitter).unwrap();
+        let mut rng = rng_from_seed(8);
+        let x = Array2::from_shape_fn((PREDICT_BLOCK + 37, 2), |_| rng.random_range(-1.5..1.5));
+        let (mean, var) = pred.predict(x.view()).unwrap();
+        for i in [0, 1, PREDICT_BLOCK - 1, PREDICT_BLOCK, PREDICT_BLOCK + 36] {
+            let (m1, v1) = pred.predict(x.slice(ndarray::s![i..i + 1, ..])).unwrap();
+            assert!((m1[0] - mean[i]).abs() < 1e-12 && (v1[0] - var[i]).abs() < 1e-12, "row {i}");
+        }
     }
 
     #[test]
