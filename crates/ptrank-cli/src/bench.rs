@@ -394,7 +394,8 @@ fn run_gp_ptr(args: &GpPtrBenchArgs) -> Result<()> {
         config.advi.learning_rate = 1e-3;
         config.advi.max_iterations = 10_000;
         config.advi.tolerance = 0.0;
-        "adagrad-window lr 1e-3, 10000 iterations".to_string()
+        config.advi.warm_start = false;
+        "adagrad-window lr 1e-3, 10000 iterations, cold start".to_string()
     } else {
         format!(
             "adam lr {}, up to {} iterations, tolerance {}",

@@ -56,6 +56,25 @@ pub(crate) fn exp_nonpositive(x: f64) -> f64 {
     p * scale * TWO_M64
 }
 
+/// Above this `eˣ` overflows f64.
+const EXP_MAX_ARG: f64 = 709.782_712_893_384;
+
+/// `eˣ` for every `x` (NaN propagates): [`exp_nonpositive`] of `−|x|`, inverted for `x > 0`
+/// (one more rounding: within a few ulp of libm), `+∞` above the overflow threshold.
+#[inline(always)]
+pub(crate) fn exp(x: f64) -> f64 {
+    let e = exp_nonpositive(-x.abs());
+    let v = if x > 0.0 { 1.0 / e } else { e };
+    if x > EXP_MAX_ARG { f64::INFINITY } else { v }
+}
+
+/// `ln(1 + e^x)` (softplus) for every `x`, from one [`exp_nonpositive`] and [`log1p_unit`].
+#[inline(always)]
+pub(crate) fn softplus(x: f64) -> f64 {
+    let pos = if x > 0.0 { x } else { 0.0 };
+    pos + log1p_unit(exp_nonpositive(-x.abs()))
+}
+
 /// `ln(1 + e)` for `0 ≤ e ≤ 1` (and NaN).
 #[inline(always)]
 pub(crate) fn log1p_unit(e: f64) -> f64 {
@@ -134,6 +153,29 @@ mod tests {
         assert!(worst < 4e-16, "worst relative error {worst:e}");
         assert!(exp_nonpositive(f64::NAN).is_nan());
         assert_eq!(exp_nonpositive(0.0), 1.0);
+    }
+
+    #[test]
+    fn exp_and_softplus_agree_with_libm_on_both_signs() {
+        let (mut worst_exp, mut worst_sp): (f64, f64) = (0.0, 0.0);
+        for i in -745_000..=709_000 {
+            let x = i as f64 * 1e-3;
+            let want = x.exp();
+            if want >= f64::MIN_POSITIVE {
+                worst_exp = worst_exp.max(err(exp(x), want));
+            }
+            let sp = if x > 0.0 { x + (-x).exp().ln_1p() } else { x.exp().ln_1p() };
+            if sp >= f64::MIN_POSITIVE {
+                worst_sp = worst_sp.max(err(softplus(x), sp));
+            }
+        }
+        assert!(worst_exp < 9e-16, "exp: worst relative error {worst_exp:e}");
+        assert!(worst_sp < 1e-15, "softplus: worst relative error {worst_sp:e}");
+        assert_eq!(exp(709.79), f64::INFINITY);
+        assert_eq!(exp(f64::INFINITY), f64::INFINITY);
+        assert_eq!(exp(f64::NEG_INFINITY), 0.0);
+        assert_eq!(exp(0.0), 1.0);
+        assert!(exp(f64::NAN).is_nan() && softplus(f64::NAN).is_nan());
     }
 
     #[test]

@@ -60,20 +60,60 @@ impl Kernel {
     /// The symmetric matrices `k(dist)` and `∂k/∂log l (dist)` into `k` and `dk` (all `n × n`):
     /// the lower triangle one column at a time (contiguous in faer's column-major storage, one
     /// vectorised pass each), then mirrored.
+    ///
+    /// On x86-64 CPUs with AVX2 the columns are filled by the same code compiled for AVX2 (four
+    /// lanes instead of SSE2's two; no fused multiply-adds, so the same bits).
     pub fn fill_symmetric_with_grad(&self, dist: &faer::Mat<f64>, k: &mut faer::Mat<f64>, dk: &mut faer::Mat<f64>) {
+        self.fill_lower_with_symmetric_grad(dist, k, dk);
         let n = dist.nrows();
         for j in 0..n {
-            self.eval_with_grad_many(
+            for i in j + 1..n {
+                k[(j, i)] = k[(i, j)];
+            }
+        }
+    }
+
+    /// As [`Kernel::fill_symmetric_with_grad`], but only the lower triangle of `k` (with the
+    /// diagonal) is written — all a Cholesky factorisation reads; `dk` is still symmetric.
+    pub fn fill_lower_with_symmetric_grad(
+        &self,
+        dist: &faer::Mat<f64>,
+        k: &mut faer::Mat<f64>,
+        dk: &mut faer::Mat<f64>,
+    ) {
+        let n = dist.nrows();
+        #[cfg(target_arch = "x86_64")]
+        if std::is_x86_feature_detected!("avx2") {
+            #[target_feature(enable = "avx2")]
+            fn columns_avx2(kern: &Kernel, dist: &faer::Mat<f64>, k: &mut faer::Mat<f64>, dk: &mut faer::Mat<f64>) {
+                kern.fill_lower(dist, k, dk);
+            }
+            // SAFETY: AVX2 was detected just above; the body is safe code.
+            #[allow(unsafe_code)]
+            unsafe {
+                columns_avx2(self, dist, k, dk)
+            };
+        } else {
+            self.fill_lower(dist, k, dk);
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        self.fill_lower(dist, k, dk);
+        for j in 0..n {
+            for i in j + 1..n {
+                dk[(j, i)] = dk[(i, j)];
+            }
+        }
+    }
+
+    /// The lower triangles of `k(dist)` and `∂k/∂log l`, one column at a time.
+    #[inline(always)]
+    fn fill_lower(&self, dist: &faer::Mat<f64>, k: &mut faer::Mat<f64>, dk: &mut faer::Mat<f64>) {
+        for j in 0..dist.nrows() {
+            self.eval_with_grad_many_inline(
                 &dist.col_as_slice(j)[j..],
                 &mut k.col_as_slice_mut(j)[j..],
                 &mut dk.col_as_slice_mut(j)[j..],
             );
-        }
-        for j in 0..n {
-            for i in j + 1..n {
-                k[(j, i)] = k[(i, j)];
-                dk[(j, i)] = dk[(i, j)];
-            }
         }
     }
 
@@ -112,6 +152,11 @@ impl Kernel {
     /// # Panics
     /// If the slices differ in length.
     pub fn eval_with_grad_many(&self, r: &[f64], k: &mut [f64], dk: &mut [f64]) {
+        self.eval_with_grad_many_inline(r, k, dk);
+    }
+
+    #[inline(always)]
+    fn eval_with_grad_many_inline(&self, r: &[f64], k: &mut [f64], dk: &mut [f64]) {
         let n = r.len();
         assert!(k.len() == n && dk.len() == n, "eval_with_grad_many: slices of different lengths");
         let (k, dk) = (&mut k[..n], &mut dk[..n]);

@@ -93,8 +93,10 @@ impl Optimizer {
         match self {
             Optimizer::Adam { step, m, v } => {
                 step.begin();
-                for i in 0..params.len() {
-                    step.ascend(&mut params[i], &mut m[i], &mut v[i], grad[i]);
+                // Zipped, so that the loop has no bounds checks and vectorises (same arithmetic,
+                // same bits as one `ascend` at a time).
+                for (((p, m), v), g) in params.iter_mut().zip(m.iter_mut()).zip(v.iter_mut()).zip(grad) {
+                    step.ascend(p, m, v, *g);
                 }
             }
             Optimizer::AdagradWindow { lr, history, next } => {

@@ -42,6 +42,10 @@ pub struct AdviConfig {
     /// than `tolerance × (|ELBO| + 1)` or than two standard errors of that rise (the ELBO is a
     /// Monte Carlo estimate); 0 disables early stopping.
     pub tolerance: f64,
+    /// Start the mean-field `q(r)` at the Laplace approximation under the starting
+    /// hyperparameters (Newton's method on the MAP) instead of at `μ = 0` with sd 0.5 (`false`,
+    /// PyMC's kind of start). The full-rank family always starts cold.
+    pub warm_start: bool,
 }
 
 impl Default for AdviConfig {
@@ -56,6 +60,7 @@ impl Default for AdviConfig {
             trace_probes: 8,
             window: 100,
             tolerance: 1e-4,
+            warm_start: true,
         }
     }
 }
@@ -164,7 +169,10 @@ pub fn fit_ptr(
     }
     let elbo = PtrElbo::new(problem, *priors, config.quadrature_nodes);
     let n = problem.n();
-    let params = initial_params(config.family, n, priors);
+    let mut params = initial_params(config.family, n, priors);
+    if config.warm_start && config.family == Family::MeanField {
+        warm_start(problem, priors, &mut params)?;
+    }
     let probes = if n <= 2 * config.trace_probes { 0 } else { config.trace_probes };
     let schedule = Schedule {
         optimizer: config.optimizer,
@@ -336,7 +344,106 @@ pub(crate) fn lengthscale_start(prior: crate::Prior) -> f64 {
     }
 }
 
-fn initial_params(family: Family, n: usize, priors: &PtrPriors) -> Vec<f64> {
+/// Starts `q(r)` at the Laplace approximation of `p(r | g)` under the starting hyperparameters
+/// (length scale at its prior mode, every noise variance at its starting value): the mean at the
+/// MAP of `log N(r; 0, C₀) + Σ log σ(±(r_j − r_i))`, found by Newton's method (the objective is
+/// strictly concave), and each variance at `1 / (C₀⁻¹ + W)ᵢᵢ` — the mean-field family's best
+/// fit to that Gaussian. Adam then starts near the ELBO's plateau instead of climbing to it from
+/// `μ = 0`: at N = 100–200 that saves one to four windows of iterations with posterior means as
+/// close to a long run's (docs/PERFORMANCE.md). (Starting the noise's `q` at the prior's
+/// log-space spread, π/2, instead of 0.1 as well was measured and is worse: ρ to a long run fell
+/// to 0.981 on one of four data sets.) Costs a few `N × N` factorisations, a few iterations'
+/// worth.
+pub(crate) fn warm_start(problem: &PtrProblem, priors: &PtrPriors, params: &mut [f64]) -> Result<()> {
+    use crate::linalg::Cholesky;
+    use crate::quadrature::sigmoid;
+    let n = problem.n();
+    let lay = MeanFieldLayout { n };
+    let kernel =
+        crate::kernel::Kernel { kind: priors.kernel, log_lengthscale: params[MeanFieldLayout::M_L], log_variance: 0.0 };
+    let mut c = faer::Mat::zeros(n, n);
+    let mut dk = faer::Mat::zeros(n, n);
+    kernel.fill_symmetric_with_grad(&problem.dist, &mut c, &mut dk);
+    drop(dk);
+    for i in 0..n {
+        c[(i, i)] += params[lay.m_s().start + i].exp();
+    }
+    let cinv = Cholesky::new(&c, "the PTR prior covariance K + Σ at the warm start")?.inverse();
+    // Objective, gradient and the likelihood's curvature W (a weighted graph Laplacian).
+    let objective = |r: &[f64]| -> f64 {
+        let quad: f64 = (0..n).map(|j| r[j] * (0..n).map(|i| cinv[(i, j)] * r[i]).sum::<f64>()).sum();
+        let lik: f64 =
+            problem.pairs.iter().map(|p| crate::quadrature::log_sigmoid(p.sign() * (r[p.second] - r[p.first]))).sum();
+        lik - 0.5 * quad
+    };
+    let mut r = vec![0.0; n];
+    let mut value = objective(&r);
+    let mut a = faer::Mat::zeros(n, n);
+    for _ in 0..MAX_NEWTON_STEPS {
+        // A = C⁻¹ + W, b = W r + ∇ log-likelihood; the Newton point solves A r' = b.
+        let mut b = vec![0.0; n];
+        for j in 0..n {
+            for i in 0..n {
+                a[(i, j)] = cinv[(i, j)];
+            }
+        }
+        for p in &problem.pairs {
+            if p.first == p.second {
+                continue;
+            }
+            let (i, j, s) = (p.first, p.second, p.sign());
+            let d = s * (r[j] - r[i]);
+            let w = sigmoid(d) * sigmoid(-d);
+            let g = s * sigmoid(-d);
+            a[(i, i)] += w;
+            a[(j, j)] += w;
+            a[(i, j)] -= w;
+            a[(j, i)] -= w;
+            b[j] += g + w * (r[j] - r[i]);
+            b[i] -= g + w * (r[j] - r[i]);
+        }
+        let newton = Cholesky::new(&a, "the warm start's Newton system C⁻¹ + W")?.solve_vec(&b);
+        // Step-halving keeps every step an ascent step (rarely needed: the objective is concave;
+        // near the optimum a full step may "lose" by rounding, hence the tolerance).
+        let mut step = 1.0;
+        let (mut next, mut next_value);
+        loop {
+            next = r.iter().zip(&newton).map(|(r, t)| r + step * (t - r)).collect::<Vec<_>>();
+            next_value = objective(&next);
+            if next_value >= value - 1e-12 * value.abs() || step < 1e-3 {
+                break;
+            }
+            step *= 0.5;
+        }
+        let moved = r.iter().zip(&next).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+        r = next;
+        value = next_value;
+        if moved < 1e-6 {
+            break;
+        }
+    }
+    if !r.iter().all(|v| v.is_finite()) {
+        return Ok(());
+    }
+    // Variances from the precision's diagonal at the MAP.
+    let mut precision: Vec<f64> = (0..n).map(|i| cinv[(i, i)]).collect();
+    for p in problem.pairs.iter().filter(|p| p.first != p.second) {
+        let d = p.sign() * (r[p.second] - r[p.first]);
+        let w = sigmoid(d) * sigmoid(-d);
+        precision[p.first] += w;
+        precision[p.second] += w;
+    }
+    params[lay.mu()].copy_from_slice(&r);
+    for (w, h) in params[lay.w_r()].iter_mut().zip(&precision) {
+        *w = -0.5 * h.ln();
+    }
+    Ok(())
+}
+
+/// Most Newton steps of the warm start (7–8 on the benchmark's data sets, N = 100–1000).
+const MAX_NEWTON_STEPS: usize = 30;
+
+pub(crate) fn initial_params(family: Family, n: usize, priors: &PtrPriors) -> Vec<f64> {
     // Start at the prior mode of l (Gamma(α, β): (α − 1)/β, or the mean when α ≤ 1), noise 1
     // (the HalfCauchy(1) median), rewards 0 with sd 0.5, hyperparameter sds 0.1.
     let l0 = lengthscale_start(priors.lengthscale);

@@ -260,8 +260,9 @@ impl<'a> PtrElbo<'a> {
             dk: Mat::zeros(n, n),
             chol: CholeskyWork::new(n),
         });
-        kernel.fill_symmetric_with_grad(dist, c, dk);
-        let noise: Vec<f64> = us.iter().map(|u| u.exp()).collect();
+        // Only the lower triangle of C: the factorisation reads nothing else.
+        kernel.fill_lower_with_symmetric_grad(dist, c, dk);
+        let noise: Vec<f64> = us.iter().map(|u| crate::fastmath::exp(*u)).collect();
         for i in 0..n {
             c[(i, i)] += noise[i];
         }
@@ -276,23 +277,14 @@ impl<'a> PtrElbo<'a> {
         let dk = &*dk;
         let d_mu: Vec<f64> = a.iter().map(|v| -v).collect();
         let mut d_s2 = vec![0.0; n];
-        // G = ∂value/∂C = ½(a aᵀ + C⁻¹ S C⁻¹ − C⁻¹).
-        let mut d_ul = 0.0;
-        for j in 0..n {
-            let (cinv_j, dk_j) = (cinv.col_as_slice(j), dk.col_as_slice(j));
-            let mut col = 0.0;
-            for i in 0..n {
-                col += (0.5 * a[i] * a[j] - 0.5 * cinv_j[i]) * dk_j[i];
-            }
-            d_ul += col;
-        }
+        // G = ∂value/∂C = ½(a aᵀ + C⁻¹ S C⁻¹ − C⁻¹); d_ul = Σ G ∘ K', and diag(C⁻¹ S C⁻¹).
         let mut p_diag = vec![0.0; n];
+        let s2_only = s2.map(|(s2, _)| s2);
+        let mut d_ul = prior_reductions(cinv, dk, &a, s2_only, &mut p_diag);
         if let Some((s2, probes)) = s2 {
             value -= 0.5 * (0..n).map(|i| s2[i] * cinv[(i, i)]).sum::<f64>();
             for i in 0..n {
                 d_s2[i] = -0.5 * cinv[(i, i)];
-                // diag(C⁻¹ S C⁻¹), down column i (C⁻¹ is symmetric; columns are contiguous).
-                p_diag[i] = cinv.col_as_slice(i).iter().zip(s2).map(|(c, s)| c * c * s).sum();
             }
             d_ul += 0.5 * trace_cinv_s_cinv_dk(cinv, dk, s2, probes);
         }
@@ -305,6 +297,20 @@ impl<'a> PtrElbo<'a> {
         let (vl, gl) = self.priors.lengthscale.log_density_of_log(ul);
         let mut value = vl;
         let mut g = Vec::with_capacity(us.len());
+        if let Prior::HalfCauchy { scale } = self.priors.noise {
+            // The paper's noise prior, for every state at once without libm: with v = u − ln β,
+            // log p(e^u) + u = ln(2/(πβ)) − softplus(2v) + u, whose derivative is 1 − 2σ(2v).
+            let (ln_scale, norm) = (scale.ln(), (2.0 / (std::f64::consts::PI * scale)).ln());
+            let mut sum = 0.0;
+            for &u in us {
+                let v = 2.0 * (u - ln_scale);
+                sum += norm - crate::fastmath::softplus(v) + u;
+                let e = crate::fastmath::exp_nonpositive(-v.abs());
+                let sig = if v >= 0.0 { 1.0 } else { e } / (1.0 + e);
+                g.push(1.0 - 2.0 * sig);
+            }
+            return (value + sum, gl, g);
+        }
         for &u in us {
             let (v, d) = self.priors.noise.log_density_of_log(u);
             value += v;
@@ -373,7 +379,8 @@ impl<'a> PtrElbo<'a> {
         let mut grad = vec![0.0; lay.len()];
         let mu = &params[lay.mu()];
         let w_r = &params[lay.w_r()];
-        let s2: Vec<f64> = w_r.iter().map(|w| (2.0 * w).exp()).collect();
+        // The N-length exponentials by the vectorisable `fastmath::exp` (libm's are scalar calls).
+        let s2: Vec<f64> = w_r.iter().map(|w| crate::fastmath::exp(2.0 * w)).collect();
 
         let (lik, lik_mu, lik_s2) = self.expected_likelihood(mu, &s2);
         let mut value = lik;
@@ -383,10 +390,10 @@ impl<'a> PtrElbo<'a> {
         let inv = 1.0 / eps.len() as f64;
         let (m_l, w_l) = (params[MeanFieldLayout::M_L], params[MeanFieldLayout::W_L]);
         let m_s = &params[lay.m_s()];
-        let w_s = &params[lay.w_s()];
+        let sd_s: Vec<f64> = params[lay.w_s()].iter().map(|w| crate::fastmath::exp(*w)).collect();
         for e in eps {
             let ul = m_l + w_l.exp() * e[0];
-            let us: Vec<f64> = (0..n).map(|i| m_s[i] + w_s[i].exp() * e[1 + i]).collect();
+            let us: Vec<f64> = (0..n).map(|i| m_s[i] + sd_s[i] * e[1 + i]).collect();
             let pt = self.prior_term(ul, &us, mu, Some((&s2, &e[n + 1..])))?;
             let (hv, hl, hs) = self.hyperprior(ul, &us);
             value += inv * (pt.value + hv);
@@ -400,12 +407,13 @@ impl<'a> PtrElbo<'a> {
             for i in 0..n {
                 let gus = pt.d_us[i] + hs[i];
                 grad[lay.m_s().start + i] += inv * gus;
-                grad[lay.w_s().start + i] += inv * gus * e[1 + i] * w_s[i].exp();
+                grad[lay.w_s().start + i] += inv * gus * e[1 + i] * sd_s[i];
             }
         }
         // Entropy of the mean-field Gaussian: Σ log s + (D/2)(1 + log 2π).
         let dim = 2 * n + 1;
-        value += w_l + w_s.iter().sum::<f64>() + w_r.iter().sum::<f64>() + 0.5 * dim as f64 * (1.0 + LN_2PI);
+        value +=
+            w_l + params[lay.w_s()].iter().sum::<f64>() + w_r.iter().sum::<f64>() + 0.5 * dim as f64 * (1.0 + LN_2PI);
         grad[MeanFieldLayout::W_L] += 1.0;
         for i in 0..n {
             grad[lay.w_s().start + i] += 1.0;
@@ -474,6 +482,77 @@ impl<'a> PtrElbo<'a> {
             })
             .collect()
     }
+}
+
+/// The `N²` reductions of [`PtrElbo::prior_term`]: returns `½ Σᵢⱼ (aᵢaⱼ − C⁻¹ᵢⱼ) K'ᵢⱼ` and, with
+/// `s2`, writes `diag(C⁻¹ S C⁻¹)` into `p_diag`. Each sum runs in four interleaved partial sums
+/// (fixed in the code, so every machine adds in the same order), which lets the compiler use
+/// vector registers — a single running sum is a chain of dependent scalar additions — and the
+/// loops are compiled for AVX2 where the CPU has it (no fused multiply-adds: the same bits).
+fn prior_reductions(cinv: &Mat<f64>, dk: &Mat<f64>, a: &[f64], s2: Option<&[f64]>, p_diag: &mut [f64]) -> f64 {
+    #[inline(always)]
+    fn body(cinv: &Mat<f64>, dk: &Mat<f64>, a: &[f64], s2: Option<&[f64]>, p_diag: &mut [f64]) -> f64 {
+        let n = a.len();
+        let mut d_ul = 0.0;
+        for j in 0..n {
+            let (cinv_j, dk_j) = (&cinv.col_as_slice(j)[..n], &dk.col_as_slice(j)[..n]);
+            d_ul += 0.5 * (a[j] * dot4(a, dk_j) - dot4(cinv_j, dk_j));
+            if let Some(s2) = s2 {
+                // diag(C⁻¹ S C⁻¹), down column j (C⁻¹ is symmetric; columns are contiguous).
+                p_diag[j] = dot4_sq(cinv_j, &s2[..n]);
+            }
+        }
+        d_ul
+    }
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") {
+        #[target_feature(enable = "avx2")]
+        fn with_avx2(cinv: &Mat<f64>, dk: &Mat<f64>, a: &[f64], s2: Option<&[f64]>, p_diag: &mut [f64]) -> f64 {
+            body(cinv, dk, a, s2, p_diag)
+        }
+        // SAFETY: AVX2 was detected just above; the body is safe code.
+        #[allow(unsafe_code)]
+        return unsafe { with_avx2(cinv, dk, a, s2, p_diag) };
+    }
+    body(cinv, dk, a, s2, p_diag)
+}
+
+/// `Σ xᵢ yᵢ` in four partial sums (lanes `i mod 4`), added pairwise at the end.
+#[inline(always)]
+fn dot4(x: &[f64], y: &[f64]) -> f64 {
+    let n = x.len().min(y.len());
+    let (x, y) = (&x[..n], &y[..n]);
+    let mut acc = [0.0; 4];
+    let mut xc = x.chunks_exact(4);
+    let mut yc = y.chunks_exact(4);
+    for (xs, ys) in (&mut xc).zip(&mut yc) {
+        for l in 0..4 {
+            acc[l] += xs[l] * ys[l];
+        }
+    }
+    for (l, (xv, yv)) in xc.remainder().iter().zip(yc.remainder()).enumerate() {
+        acc[l] += xv * yv;
+    }
+    (acc[0] + acc[1]) + (acc[2] + acc[3])
+}
+
+/// `Σ xᵢ² yᵢ`, as [`dot4`].
+#[inline(always)]
+fn dot4_sq(x: &[f64], y: &[f64]) -> f64 {
+    let n = x.len().min(y.len());
+    let (x, y) = (&x[..n], &y[..n]);
+    let mut acc = [0.0; 4];
+    let mut xc = x.chunks_exact(4);
+    let mut yc = y.chunks_exact(4);
+    for (xs, ys) in (&mut xc).zip(&mut yc) {
+        for l in 0..4 {
+            acc[l] += xs[l] * xs[l] * ys[l];
+        }
+    }
+    for (l, (xv, yv)) in xc.remainder().iter().zip(yc.remainder()).enumerate() {
+        acc[l] += xv * xv * yv;
+    }
+    (acc[0] + acc[1]) + (acc[2] + acc[3])
 }
 
 /// `tr(C⁻¹ S C⁻¹ K')`, the length-scale derivative of the mean-field term `tr(C⁻¹S)`.

@@ -311,3 +311,77 @@ fn elbo_and_gradient_match_the_scalar_implementation() {
         assert!((g - w).abs() <= 1e-8 * w.abs().max(1e-3 * scale), "entry {i}: {g:e} vs {w:e}");
     }
 }
+
+/// The warm start is the Laplace fit: the log joint's gradient in `r` vanishes at its mean, and
+/// each variance is the inverse of the log joint's curvature (finite differences), under the
+/// starting hyperparameters, which it leaves where the cold start puts them.
+#[test]
+fn warm_start_is_the_laplace_fit_under_the_starting_hyperparameters() {
+    let problem = small_problem(30, 4);
+    let n = problem.n();
+    let priors = PtrPriors::default();
+    let lay = MeanFieldLayout { n };
+    let mut params = super::fit::initial_params(Family::MeanField, n, &priors);
+    let cold = params.clone();
+    super::fit::warm_start(&problem, &priors, &mut params).unwrap();
+    let elbo = PtrElbo::new(&problem, priors, 20);
+    let (ul, us) = (params[MeanFieldLayout::M_L], params[lay.m_s()].to_vec());
+    assert_eq!((ul, &us[..]), (cold[MeanFieldLayout::M_L], &cold[lay.m_s()]), "hyperparameter means stay");
+    let grad = |r: &[f64]| -> Vec<f64> {
+        let prior = elbo.prior_term(ul, &us, r, None).unwrap();
+        let (_, lik) = elbo.likelihood_at(r);
+        prior.d_mu.iter().zip(&lik).map(|(a, b)| a + b).collect()
+    };
+    let mu = params[lay.mu()].to_vec();
+    assert!(mu.iter().any(|m| m.abs() > 0.1), "the start moved off 0");
+    let g = grad(&mu);
+    assert!(g.iter().all(|v| v.abs() < 1e-6), "gradient at the warm start: {g:?}");
+    let h = 1e-5;
+    for i in 0..n {
+        let (mut up, mut down) = (mu.clone(), mu.clone());
+        up[i] += h;
+        down[i] -= h;
+        let curvature = -(grad(&up)[i] - grad(&down)[i]) / (2.0 * h);
+        let s2 = (2.0 * params[lay.w_r().start + i]).exp();
+        assert!((s2 * curvature - 1.0).abs() < 1e-6, "state {i}: s² {s2} vs 1/curvature {}", 1.0 / curvature);
+    }
+    for block in [lay.m_s(), lay.w_s()] {
+        assert_eq!(params[block.clone()], cold[block]);
+    }
+}
+
+/// Warm and cold starts reach the same posterior; the warm one sooner.
+#[test]
+fn warm_and_cold_starts_agree() {
+    let problem = small_problem(60, 5);
+    let fit = |warm_start: bool| {
+        let cfg = AdviConfig { warm_start, ..Default::default() };
+        fit_ptr(&problem, &PtrPriors::default(), &cfg, &mut rng_from_seed(3), &mut Silent).unwrap()
+    };
+    let (warm, cold) = (fit(true), fit(false));
+    let rho = spearman_rho(warm.reward_mean.as_slice().unwrap(), cold.reward_mean.as_slice().unwrap()).unwrap();
+    assert!(rho > 0.99, "warm vs cold: rho {rho}");
+    assert!(warm.converged && cold.converged);
+    assert!(warm.elbo_trace.len() <= cold.elbo_trace.len(), "{} vs {}", warm.elbo_trace.len(), cold.elbo_trace.len());
+}
+
+/// The vectorised half-Cauchy hyperprior equals the scalar densities (values and gradients).
+#[test]
+fn batched_noise_hyperprior_is_the_scalar_one() {
+    let problem = small_problem(5, 1);
+    for scale in [1.0, 0.3, 7.0] {
+        let priors = PtrPriors { noise: crate::Prior::HalfCauchy { scale }, ..Default::default() };
+        let elbo = PtrElbo::new(&problem, priors, 13);
+        let us: Vec<f64> = (-400..=400).map(|i| i as f64 * 0.1).collect();
+        let (value, gl, g) = elbo.hyperprior(0.3, &us);
+        let (vl, wl) = priors.lengthscale.log_density_of_log(0.3);
+        let mut want = vl;
+        for (u, got) in us.iter().zip(&g) {
+            let (v, d) = priors.noise.log_density_of_log(*u);
+            want += v;
+            assert!((got - d).abs() < 1e-14, "u = {u}: gradient {got} vs {d}");
+        }
+        assert_eq!(gl, wl);
+        assert!((value - want).abs() < 1e-12 * want.abs(), "{value} vs {want}");
+    }
+}
