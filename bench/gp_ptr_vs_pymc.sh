@@ -12,6 +12,10 @@
 #   3. fits a converged PyMC reference (learning rate REF_LR for REF_ITERS iterations) up to
 #      REF_MAX states,
 #   4. prints one markdown table row (`ptrank bench compare`).
+# With REPEATS=k (default 1) steps 1 and 2 run k times each, alternating, and the row uses the run
+# of median fit time on each side: wall times on a shared VM vary by ±20 % from run to run.
+# With PTRANK_BEFORE=/path/to/another/ptrank that binary is timed too, in the same loop, and gets
+# a second row against the same PyMC runs (before/after a change, side by side).
 #
 # Needs a release build (cargo build --release -p ptrank-cli) and a scratch virtual environment
 # with PyMC, outside the repository, whose interpreter is $PYMC_PYTHON:
@@ -30,6 +34,8 @@ time_iters=${TIME_ITERS:-200}
 ref_max=${REF_MAX:-500}
 ref_lr=${REF_LR:-0.01}
 ref_iters=${REF_ITERS:-20000}
+repeats=${REPEATS:-1}
+before=${PTRANK_BEFORE:-}
 here=$(cd "$(dirname "$0")" && pwd)
 ptrank=${PTRANK:-$here/../target/release/ptrank}
 [ -x "$ptrank" ] || { echo "$ptrank: not built; run cargo build --release -p ptrank-cli" >&2; exit 1; }
@@ -41,14 +47,26 @@ echo "| N | comparisons | ptrank fit | ptrank peak RSS | PyMC 10 000 it | PyMC p
 echo "|---|---|---|---|---|---|---|---|---|"
 for n in "${ns[@]}"; do
   d=$out/$n
-  "$ptrank" bench gp-ptr --n "$n" --out "$d/ptrank" > "$d.ptrank.log"
-  pymc_args=(--states "$d/ptrank/states.csv" --pairs "$d/ptrank/pairs.csv" --seed 0)
-  if [ "$n" -le "$full_max" ]; then
-    "$py" "$here/pymc_gp_ptr.py" "${pymc_args[@]}" --iters 10000 --out "$d/pymc" > "$d.pymc.log" 2>&1
-  else
-    "$py" "$here/pymc_gp_ptr.py" "${pymc_args[@]}" --time-iters "$time_iters" --draws 0 --out "$d/pymc" \
-      > "$d.pymc.log" 2>&1
-  fi
+  pymc_args=(--states "$d/ptrank.1/states.csv" --pairs "$d/ptrank.1/pairs.csv" --seed 0)
+  for k in $(seq "$repeats"); do
+    "$ptrank" bench gp-ptr --n "$n" --out "$d/ptrank.$k" > "$d.ptrank.$k.log"
+    if [ -n "$before" ]; then
+      "$before" bench gp-ptr --n "$n" --out "$d/before.$k" > "$d.before.$k.log"
+    fi
+    if [ "$n" -le "$full_max" ]; then
+      "$py" "$here/pymc_gp_ptr.py" "${pymc_args[@]}" --iters 10000 --out "$d/pymc.$k" > "$d.pymc.$k.log" 2>&1
+    else
+      "$py" "$here/pymc_gp_ptr.py" "${pymc_args[@]}" --time-iters "$time_iters" --draws 0 --out "$d/pymc.$k" \
+        > "$d.pymc.$k.log" 2>&1
+    fi
+  done
+  # The run of median fit time on each side, as $d/ptrank and $d/pymc.
+  sides=(ptrank pymc)
+  [ -z "$before" ] || sides+=(before)
+  for side in "${sides[@]}"; do
+    median=$(python3 -c 'import json,sys; r=sorted(sys.argv[1:], key=lambda d: json.load(open(d+"/timing.json"))["fit_s"]); print(r[len(r)//2])' "$d/$side".*)
+    rm -rf "${d:?}/$side" && cp -r "$median" "$d/$side"
+  done
   ref=()
   if [ "$n" -le "$ref_max" ]; then
     "$py" "$here/pymc_gp_ptr.py" "${pymc_args[@]}" --iters "$ref_iters" --learning-rate "$ref_lr" --draws 0 \
@@ -56,4 +74,7 @@ for n in "${ns[@]}"; do
     ref=(--reference "$d/pymc-ref")
   fi
   "$ptrank" bench compare --ours "$d/ptrank" --pymc "$d/pymc" "${ref[@]}"
+  if [ -n "$before" ]; then
+    echo "$("$ptrank" bench compare --ours "$d/before" --pymc "$d/pymc" "${ref[@]}") (PTRANK_BEFORE)"
+  fi
 done
