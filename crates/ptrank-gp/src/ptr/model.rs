@@ -520,25 +520,18 @@ fn prior_reductions(cinv: &Mat<f64>, dk: &Mat<f64>, a: &[f64], s2: Option<&[f64]
 /// `Σ xᵢ yᵢ` in four partial sums (lanes `i mod 4`), added pairwise at the end.
 #[inline(always)]
 fn dot4(x: &[f64], y: &[f64]) -> f64 {
-    let n = x.len().min(y.len());
-    let (x, y) = (&x[..n], &y[..n]);
-    let mut acc = [0.0; 4];
-    let mut xc = x.chunks_exact(4);
-    let mut yc = y.chunks_exact(4);
-    for (xs, ys) in (&mut xc).zip(&mut yc) {
-        for l in 0..4 {
-            acc[l] += xs[l] * ys[l];
-        }
-    }
-    for (l, (xv, yv)) in xc.remainder().iter().zip(yc.remainder()).enumerate() {
-        acc[l] += xv * yv;
-    }
-    (acc[0] + acc[1]) + (acc[2] + acc[3])
+    sum4(x, y, |a, b| a * b)
 }
 
 /// `Σ xᵢ² yᵢ`, as [`dot4`].
 #[inline(always)]
 fn dot4_sq(x: &[f64], y: &[f64]) -> f64 {
+    sum4(x, y, |a, b| a * a * b)
+}
+
+/// `Σ term(xᵢ, yᵢ)` in four partial sums (lanes `i mod 4`), added pairwise at the end.
+#[inline(always)]
+fn sum4(x: &[f64], y: &[f64], term: impl Fn(f64, f64) -> f64) -> f64 {
     let n = x.len().min(y.len());
     let (x, y) = (&x[..n], &y[..n]);
     let mut acc = [0.0; 4];
@@ -546,11 +539,11 @@ fn dot4_sq(x: &[f64], y: &[f64]) -> f64 {
     let mut yc = y.chunks_exact(4);
     for (xs, ys) in (&mut xc).zip(&mut yc) {
         for l in 0..4 {
-            acc[l] += xs[l] * xs[l] * ys[l];
+            acc[l] += term(xs[l], ys[l]);
         }
     }
     for (l, (xv, yv)) in xc.remainder().iter().zip(yc.remainder()).enumerate() {
-        acc[l] += xv * xv * yv;
+        acc[l] += term(*xv, *yv);
     }
     (acc[0] + acc[1]) + (acc[2] + acc[3])
 }
