@@ -44,7 +44,8 @@ pub struct AdviConfig {
     pub tolerance: f64,
     /// Start the mean-field `q(r)` at the Laplace approximation under the starting
     /// hyperparameters (Newton's method on the MAP) instead of at `μ = 0` with sd 0.5 (`false`,
-    /// PyMC's kind of start). The full-rank family always starts cold.
+    /// PyMC's kind of start). The full-rank family starts at the same Laplace fit with its whole
+    /// covariance `(C₀⁻¹ + W)⁻¹` in the reward block of its Cholesky factor.
     pub warm_start: bool,
 }
 
@@ -170,8 +171,8 @@ pub fn fit_ptr(
     let elbo = PtrElbo::new(problem, *priors, config.quadrature_nodes);
     let n = problem.n();
     let mut params = initial_params(config.family, n, priors);
-    if config.warm_start && config.family == Family::MeanField {
-        warm_start(problem, priors, &mut params)?;
+    if config.warm_start {
+        warm_start(problem, priors, config.family, &mut params)?;
     }
     let probes = if n <= 2 * config.trace_probes { 0 } else { config.trace_probes };
     let schedule = Schedule {
@@ -347,40 +348,81 @@ pub(crate) fn lengthscale_start(prior: crate::Prior) -> f64 {
 /// Starts `q(r)` at the Laplace approximation of `p(r | g)` under the starting hyperparameters
 /// (length scale at its prior mode, every noise variance at its starting value): the mean at the
 /// MAP of `log N(r; 0, C₀) + Σ log σ(±(r_j − r_i))`, found by Newton's method (the objective is
-/// strictly concave), and each variance at `1 / (C₀⁻¹ + W)ᵢᵢ` — the mean-field family's best
-/// fit to that Gaussian. Adam then starts near the ELBO's plateau instead of climbing to it from
-/// `μ = 0`: at N = 100–200 that saves one to four windows of iterations with posterior means as
-/// close to a long run's (docs/PERFORMANCE.md). (Starting the noise's `q` at the prior's
-/// log-space spread, π/2, instead of 0.1 as well was measured and is worse: ρ to a long run fell
-/// to 0.981 on one of four data sets.) Costs a few `N × N` factorisations, a few iterations'
-/// worth.
-pub(crate) fn warm_start(problem: &PtrProblem, priors: &PtrPriors, params: &mut [f64]) -> Result<()> {
+/// strictly concave), and the covariance `(C₀⁻¹ + W)⁻¹` at that point — in the mean-field family
+/// its best diagonal fit, variances `1 / (C₀⁻¹ + W)ᵢᵢ`; in the full-rank family the whole matrix,
+/// as the reward block of the Cholesky factor (the hyperparameter rows stay as they start, with
+/// no correlation to `r`). Adam then starts near the ELBO's plateau instead of climbing to it
+/// from `μ = 0`: at N = 100–200 that saves one to four windows of iterations with posterior
+/// means as close to a long run's (docs/PERFORMANCE.md). (Starting the noise's `q` at the
+/// prior's log-space spread, π/2, instead of 0.1 as well was measured and is worse: ρ to a long
+/// run fell to 0.981 on one of four data sets.) Costs a few `N × N` factorisations, a few
+/// iterations' worth. Leaves `params` as they are if Newton's method does not end finite.
+pub(crate) fn warm_start(problem: &PtrProblem, priors: &PtrPriors, family: Family, params: &mut [f64]) -> Result<()> {
+    let n = problem.n();
+    match family {
+        Family::MeanField => {
+            let lay = MeanFieldLayout { n };
+            let log_noise = params[lay.m_s()].to_vec();
+            let Some((r, precision)) = laplace_fit(problem, priors, params[MeanFieldLayout::M_L], &log_noise)? else {
+                return Ok(());
+            };
+            params[lay.mu()].copy_from_slice(&r);
+            for (i, w) in params[lay.w_r()].iter_mut().enumerate() {
+                *w = -0.5 * precision[(i, i)].ln();
+            }
+        }
+        Family::FullRank => {
+            let lay = FullRankLayout { n };
+            let log_noise = params[1..=n].to_vec();
+            let Some((r, precision)) = laplace_fit(problem, priors, params[0], &log_noise)? else {
+                return Ok(());
+            };
+            let cov = crate::linalg::Cholesky::new(&precision, "the warm start's precision C⁻¹ + W")?.inverse();
+            let chol = crate::linalg::Cholesky::new(&cov, "the warm start's covariance (C⁻¹ + W)⁻¹")?;
+            let l = chol.l();
+            params[n + 1..lay.dim()].copy_from_slice(&r);
+            for i in 0..n {
+                for j in 0..i {
+                    params[lay.l(n + 1 + i, n + 1 + j)] = l[(i, j)];
+                }
+                params[lay.l(n + 1 + i, n + 1 + i)] = l[(i, i)].ln();
+            }
+        }
+    }
+    Ok(())
+}
+
+/// The Laplace approximation of `p(r | g)` at log length scale `log_l` and log noise variances
+/// `log_noise`: the MAP `r` and the precision `C⁻¹ + W` there, or `None` when Newton's method
+/// does not end finite.
+fn laplace_fit(
+    problem: &PtrProblem,
+    priors: &PtrPriors,
+    log_l: f64,
+    log_noise: &[f64],
+) -> Result<Option<(Vec<f64>, faer::Mat<f64>)>> {
     use crate::linalg::Cholesky;
     use crate::quadrature::sigmoid;
     let n = problem.n();
-    let lay = MeanFieldLayout { n };
-    let kernel =
-        crate::kernel::Kernel { kind: priors.kernel, log_lengthscale: params[MeanFieldLayout::M_L], log_variance: 0.0 };
+    let kernel = crate::kernel::Kernel { kind: priors.kernel, log_lengthscale: log_l, log_variance: 0.0 };
     let mut c = faer::Mat::zeros(n, n);
     let mut dk = faer::Mat::zeros(n, n);
     kernel.fill_symmetric_with_grad(&problem.dist, &mut c, &mut dk);
     drop(dk);
-    for i in 0..n {
-        c[(i, i)] += params[lay.m_s().start + i].exp();
+    for (i, u) in log_noise.iter().enumerate() {
+        c[(i, i)] += u.exp();
     }
     let cinv = Cholesky::new(&c, "the PTR prior covariance K + Σ at the warm start")?.inverse();
-    // Objective, gradient and the likelihood's curvature W (a weighted graph Laplacian).
+    // Objective, and the precision C⁻¹ + W (W: the likelihood's curvature, a weighted graph
+    // Laplacian) with the Newton right-hand side W r + ∇ log-likelihood.
     let objective = |r: &[f64]| -> f64 {
         let quad: f64 = (0..n).map(|j| r[j] * (0..n).map(|i| cinv[(i, j)] * r[i]).sum::<f64>()).sum();
         let lik: f64 =
             problem.pairs.iter().map(|p| crate::quadrature::log_sigmoid(p.sign() * (r[p.second] - r[p.first]))).sum();
         lik - 0.5 * quad
     };
-    let mut r = vec![0.0; n];
-    let mut value = objective(&r);
     let mut a = faer::Mat::zeros(n, n);
-    for _ in 0..MAX_NEWTON_STEPS {
-        // A = C⁻¹ + W, b = W r + ∇ log-likelihood; the Newton point solves A r' = b.
+    let system = |r: &[f64], a: &mut faer::Mat<f64>| -> Vec<f64> {
         let mut b = vec![0.0; n];
         for j in 0..n {
             for i in 0..n {
@@ -402,6 +444,13 @@ pub(crate) fn warm_start(problem: &PtrProblem, priors: &PtrPriors, params: &mut 
             b[j] += g + w * (r[j] - r[i]);
             b[i] -= g + w * (r[j] - r[i]);
         }
+        b
+    };
+    let mut r = vec![0.0; n];
+    let mut value = objective(&r);
+    for _ in 0..MAX_NEWTON_STEPS {
+        // The Newton point solves (C⁻¹ + W) r' = W r + ∇ log-likelihood.
+        let b = system(&r, &mut a);
         let newton = Cholesky::new(&a, "the warm start's Newton system C⁻¹ + W")?.solve_vec(&b);
         // Step-halving keeps every step an ascent step (rarely needed: the objective is concave;
         // near the optimum a full step may "lose" by rounding, hence the tolerance).
@@ -423,21 +472,10 @@ pub(crate) fn warm_start(problem: &PtrProblem, priors: &PtrPriors, params: &mut 
         }
     }
     if !r.iter().all(|v| v.is_finite()) {
-        return Ok(());
+        return Ok(None);
     }
-    // Variances from the precision's diagonal at the MAP.
-    let mut precision: Vec<f64> = (0..n).map(|i| cinv[(i, i)]).collect();
-    for p in problem.pairs.iter().filter(|p| p.first != p.second) {
-        let d = p.sign() * (r[p.second] - r[p.first]);
-        let w = sigmoid(d) * sigmoid(-d);
-        precision[p.first] += w;
-        precision[p.second] += w;
-    }
-    params[lay.mu()].copy_from_slice(&r);
-    for (w, h) in params[lay.w_r()].iter_mut().zip(&precision) {
-        *w = -0.5 * h.ln();
-    }
-    Ok(())
+    system(&r, &mut a);
+    Ok(Some((r, a)))
 }
 
 /// Most Newton steps of the warm start (7–8 on the benchmark's data sets, N = 100–1000).

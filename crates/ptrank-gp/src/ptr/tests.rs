@@ -323,7 +323,7 @@ fn warm_start_is_the_laplace_fit_under_the_starting_hyperparameters() {
     let lay = MeanFieldLayout { n };
     let mut params = super::fit::initial_params(Family::MeanField, n, &priors);
     let cold = params.clone();
-    super::fit::warm_start(&problem, &priors, &mut params).unwrap();
+    super::fit::warm_start(&problem, &priors, Family::MeanField, &mut params).unwrap();
     let elbo = PtrElbo::new(&problem, priors, 20);
     let (ul, us) = (params[MeanFieldLayout::M_L], params[lay.m_s()].to_vec());
     assert_eq!((ul, &us[..]), (cold[MeanFieldLayout::M_L], &cold[lay.m_s()]), "hyperparameter means stay");
@@ -348,6 +348,71 @@ fn warm_start_is_the_laplace_fit_under_the_starting_hyperparameters() {
     for block in [lay.m_s(), lay.w_s()] {
         assert_eq!(params[block.clone()], cold[block]);
     }
+}
+
+/// The full-rank warm start is the same Laplace fit with its whole covariance: the reward block
+/// of `L Lᵀ` inverts the log joint's Hessian (by finite differences); the hyperparameter rows of
+/// `L` stay as they start.
+#[test]
+fn full_rank_warm_start_carries_the_laplace_covariance() {
+    let problem = small_problem(20, 4);
+    let n = problem.n();
+    let priors = PtrPriors::default();
+    let lay = FullRankLayout { n };
+    let mut params = super::fit::initial_params(Family::FullRank, n, &priors);
+    let cold = params.clone();
+    super::fit::warm_start(&problem, &priors, Family::FullRank, &mut params).unwrap();
+    let elbo = PtrElbo::new(&problem, priors, 20);
+    let (ul, us) = (params[0], params[1..=n].to_vec());
+    assert_eq!(params[..=n], cold[..=n], "hyperparameter means stay");
+    for i in 0..=n {
+        for j in 0..=i {
+            assert_eq!(params[lay.l(i, j)], cold[lay.l(i, j)], "L[{i}][{j}] of the hyperparameters stays");
+        }
+    }
+    let grad = |r: &[f64]| -> Vec<f64> {
+        let prior = elbo.prior_term(ul, &us, r, None).unwrap();
+        let (_, lik) = elbo.likelihood_at(r);
+        prior.d_mu.iter().zip(&lik).map(|(a, b)| a + b).collect()
+    };
+    let mu = params[n + 1..lay.dim()].to_vec();
+    assert!(mu.iter().any(|m| m.abs() > 0.1), "the start moved off 0");
+    assert!(grad(&mu).iter().all(|v| v.abs() < 1e-6), "gradient at the warm start");
+    let l = |i: usize, j: usize| match j.cmp(&i) {
+        std::cmp::Ordering::Greater => 0.0,
+        std::cmp::Ordering::Equal => params[lay.l(i, i)].exp(),
+        std::cmp::Ordering::Less => params[lay.l(i, j)],
+    };
+    let d = lay.dim();
+    let cov = |a: usize, b: usize| (0..d).map(|k| l(n + 1 + a, k) * l(n + 1 + b, k)).sum::<f64>();
+    let h = 1e-5;
+    // Column k of the negative Hessian, then (cov · H)[i][k] must be the identity.
+    for k in 0..n {
+        let (mut up, mut down) = (mu.clone(), mu.clone());
+        up[k] += h;
+        down[k] -= h;
+        let (gu, gd) = (grad(&up), grad(&down));
+        let column: Vec<f64> = gu.iter().zip(&gd).map(|(u, d)| -(u - d) / (2.0 * h)).collect();
+        for i in 0..n {
+            let product: f64 = (0..n).map(|j| cov(i, j) * column[j]).sum();
+            let want = if i == k { 1.0 } else { 0.0 };
+            assert!((product - want).abs() < 1e-5, "(Σ H)[{i}][{k}] = {product}");
+        }
+    }
+}
+
+/// Full-rank warm and cold starts reach the same posterior.
+#[test]
+fn full_rank_warm_and_cold_starts_agree() {
+    let problem = small_problem(25, 5);
+    let fit = |warm_start: bool| {
+        let cfg = AdviConfig { warm_start, family: Family::FullRank, ..Default::default() };
+        fit_ptr(&problem, &PtrPriors::default(), &cfg, &mut rng_from_seed(3), &mut Silent).unwrap()
+    };
+    let (warm, cold) = (fit(true), fit(false));
+    let rho = spearman_rho(warm.reward_mean.as_slice().unwrap(), cold.reward_mean.as_slice().unwrap()).unwrap();
+    assert!(rho > 0.99, "warm vs cold: rho {rho}");
+    assert!(warm.converged && cold.converged);
 }
 
 /// Warm and cold starts reach the same posterior; the warm one sooner.
