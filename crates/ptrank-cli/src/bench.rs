@@ -109,6 +109,10 @@ pub struct InducingBenchArgs {
     /// (N ≤ 2000); its rewards go to dense_rewards.csv.
     #[arg(long)]
     pub compare_dense: bool,
+    /// `[inducing] local_step`: fit the per-state parameters by the exact local step at every
+    /// window (true) or by Adam on minibatches with the rest (false).
+    #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
+    pub local_step: bool,
     /// Seed of data, comparisons and fit.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -206,6 +210,7 @@ fn run_inducing(args: &InducingBenchArgs) -> Result<()> {
     let mut config = GpPtrConfig { inference: ptrank_learn::gp_ptr::Inference::Inducing, ..GpPtrConfig::default() };
     config.inducing.points = args.inducing;
     config.inducing.batch = args.batch;
+    config.inducing.local_step = args.local_step;
     if let Some(it) = args.max_iterations {
         config.inducing.max_iterations = it;
     }

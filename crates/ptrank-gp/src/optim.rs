@@ -115,3 +115,142 @@ impl Optimizer {
         }
     }
 }
+
+/// What [`lbfgs_maximise`] did.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct LbfgsReport {
+    /// The objective at the returned point.
+    pub value: f64,
+    /// Iterations (accepted steps).
+    pub iterations: usize,
+    /// Objective evaluations, line-search trials included.
+    pub evaluations: usize,
+}
+
+/// Maximises a smooth deterministic objective from `x` (updated in place) by limited-memory BFGS
+/// (Nocedal & Wright 2006, algorithm 7.4: the two-loop recursion over the last `history`
+/// steps, the initial inverse Hessian scaled by `sᵀy / yᵀy`) with a backtracking Armijo line
+/// search (c₁ = 1e-4; a trial whose value is not finite counts as a failed one). `f` returns the
+/// objective and writes its gradient. Stops after `max_iterations`, when an iteration raises
+/// the objective by less than `tolerance × (|f| + 1)`, when the largest gradient entry is below
+/// 1e-10, or when no step along the search direction (or, after a reset, the gradient) raises
+/// it. The value at `x` never decreases.
+pub(crate) fn lbfgs_maximise(
+    x: &mut [f64],
+    max_iterations: usize,
+    history: usize,
+    tolerance: f64,
+    mut f: impl FnMut(&[f64], &mut [f64]) -> crate::Result<f64>,
+) -> crate::Result<LbfgsReport> {
+    let n = x.len();
+    let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(a, b)| a * b).sum::<f64>();
+    let mut g = vec![0.0; n];
+    let mut value = f(x, &mut g)?;
+    let mut evaluations = 1;
+    if !value.is_finite() {
+        return Err(crate::Error::Diverged("L-BFGS: the objective is not finite at its start".into()));
+    }
+    // Pairs (s, y, 1 / yᵀs) of the ascent problem written as descent on −f: y = −(g' − g).
+    let mut pairs: std::collections::VecDeque<(Vec<f64>, Vec<f64>, f64)> = std::collections::VecDeque::new();
+    let (mut trial, mut g_trial) = (vec![0.0; n], vec![0.0; n]);
+    let mut iterations = 0;
+    while iterations < max_iterations {
+        if g.iter().all(|v| v.abs() < 1e-10) {
+            break;
+        }
+        // Direction d = H·g (ascent), by the two-loop recursion on q = g.
+        let mut d = g.clone();
+        let mut alphas = Vec::with_capacity(pairs.len());
+        for (s, y, rho) in pairs.iter().rev() {
+            let a = rho * dot(s, &d);
+            d.iter_mut().zip(y).for_each(|(d, y)| *d -= a * y);
+            alphas.push(a);
+        }
+        let first_step = pairs.is_empty();
+        if let Some((s, y, _)) = pairs.back() {
+            let gamma = dot(s, y) / dot(y, y);
+            d.iter_mut().for_each(|d| *d *= gamma);
+        }
+        for ((s, y, rho), a) in pairs.iter().zip(alphas.iter().rev()) {
+            let b = rho * dot(y, &d);
+            d.iter_mut().zip(s).for_each(|(d, s)| *d += (a - b) * s);
+        }
+        let mut slope = dot(&g, &d);
+        if slope.is_nan() || slope <= 0.0 {
+            // Not an ascent direction (rounding in the curvature pairs): restart from the gradient.
+            pairs.clear();
+            d.clone_from(&g);
+            slope = dot(&g, &d);
+        }
+        // Without curvature information, a first step of unit length in the largest entry.
+        let mut step = if first_step { 1.0 / d.iter().fold(0.0f64, |m, v| m.max(v.abs())).max(1.0) } else { 1.0 };
+        let mut accepted = None;
+        for _ in 0..40 {
+            trial.iter_mut().zip(x.iter()).zip(&d).for_each(|((t, x), d)| *t = x + step * d);
+            let v = f(&trial, &mut g_trial)?;
+            evaluations += 1;
+            if v.is_finite() && v >= value + 1e-4 * step * slope {
+                accepted = Some(v);
+                break;
+            }
+            step *= 0.5;
+        }
+        let Some(next) = accepted else { break };
+        iterations += 1;
+        let s: Vec<f64> = trial.iter().zip(x.iter()).map(|(t, x)| t - x).collect();
+        let y: Vec<f64> = g.iter().zip(&g_trial).map(|(g, gt)| g - gt).collect();
+        let sy = dot(&s, &y);
+        x.copy_from_slice(&trial);
+        g.clone_from(&g_trial);
+        let rise = next - value;
+        value = next;
+        if sy > 1e-12 * dot(&y, &y).sqrt() * dot(&s, &s).sqrt() {
+            if pairs.len() == history {
+                pairs.pop_front();
+            }
+            pairs.push_back((s, y, 1.0 / sy));
+        }
+        if rise < tolerance * (value.abs() + 1.0) {
+            break;
+        }
+    }
+    Ok(LbfgsReport { value, iterations, evaluations })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn lbfgs_finds_the_maximum_of_rosenbrock_and_of_a_coupled_quadratic() {
+        // −Rosenbrock from the classic start (−1.2, 1): maximum 0 at (1, 1).
+        let mut x = vec![-1.2, 1.0];
+        let report = lbfgs_maximise(&mut x, 500, 6, 0.0, |x, g| {
+            let (a, b) = (x[0], x[1]);
+            g[0] = -(-2.0 * (1.0 - a) - 400.0 * a * (b - a * a));
+            g[1] = -(200.0 * (b - a * a));
+            Ok(-((1.0 - a).powi(2) + 100.0 * (b - a * a).powi(2)))
+        })
+        .unwrap();
+        assert!((x[0] - 1.0).abs() < 1e-6 && (x[1] - 1.0).abs() < 1e-6, "{x:?} after {report:?}");
+        // −½ (x − c)ᵀ A (x − c) with A tridiagonal (2 on, −0.9 off the diagonal), n = 50.
+        let n = 50;
+        let c: Vec<f64> = (0..n).map(|i| (i as f64 * 0.3).sin()).collect();
+        let mut x = vec![0.0; n];
+        let report = lbfgs_maximise(&mut x, 500, 6, 0.0, |x, g| {
+            let d: Vec<f64> = x.iter().zip(&c).map(|(x, c)| x - c).collect();
+            let mut value = 0.0;
+            for i in 0..n {
+                let ad =
+                    2.0 * d[i] - 0.9 * (if i > 0 { d[i - 1] } else { 0.0 } + if i + 1 < n { d[i + 1] } else { 0.0 });
+                g[i] = -ad;
+                value -= 0.5 * d[i] * ad;
+            }
+            Ok(value)
+        })
+        .unwrap();
+        let err = x.iter().zip(&c).map(|(x, c)| (x - c).abs()).fold(0.0, f64::max);
+        assert!(err < 1e-6, "largest error {err} after {report:?}");
+        assert!(report.iterations < 100, "{report:?}");
+    }
+}

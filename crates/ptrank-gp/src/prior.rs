@@ -68,6 +68,27 @@ impl Prior {
         (self.log_density(x) + u, self.grad(x) * x + 1.0)
     }
 
+    /// [`Prior::log_density_of_log`] as a function for many points, without libm for the
+    /// half-Cauchy (the paper's noise prior, evaluated for every state): with `v = 2(u − ln β)`,
+    /// `log p(e^u) + u = ln(2/(πβ)) − softplus(v) + u`, whose derivative is `1 − 2σ(v)`; agrees
+    /// with the libm form to ~1e-15 relative. Other priors call [`Prior::log_density_of_log`].
+    pub fn log_density_of_log_fn(&self) -> impl Fn(f64) -> (f64, f64) + '_ {
+        let (ln_scale, norm) = match *self {
+            Prior::HalfCauchy { scale } => (scale.ln(), (2.0 / (std::f64::consts::PI * scale)).ln()),
+            _ => (0.0, 0.0),
+        };
+        move |u| {
+            if let Prior::HalfCauchy { .. } = *self {
+                let v = 2.0 * (u - ln_scale);
+                let e = crate::fastmath::exp_nonpositive(-v.abs());
+                let sig = if v >= 0.0 { 1.0 } else { e } / (1.0 + e);
+                (norm - crate::fastmath::softplus(v) + u, 1.0 - 2.0 * sig)
+            } else {
+                self.log_density_of_log(u)
+            }
+        }
+    }
+
     /// Checks the parameters.
     pub fn validate(&self) -> Result<(), String> {
         let ok = match *self {

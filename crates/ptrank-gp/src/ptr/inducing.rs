@@ -21,16 +21,29 @@
 //!   `q(εᵢ) = p(εᵢ | σ²ᵢ)`: the same bound with `eᵢ = 0, tᵢ² = σ²ᵢ` held fixed, so large noise
 //!   could only flatten a state's comparisons, never move its reward.) At the training states,
 //!   `f(xᵢ) + eᵢ` is the counterpart of the dense fit's `q(r)` mean.
-//! - **Per-state noise at large N**: `q(log σ²ᵢ) = N(mᵢ, sᵢ²)` for every state, sampled by
-//!   reparameterisation. With the offsets that is `4N` parameters and `O(N)` work per step —
-//!   linear, small next to the `O(B·M² + M³)` of the comparisons. The prior, offset and entropy
-//!   terms of all `N` states are computed every step (the first two at the step's draw of each
-//!   `log σ²ᵢ`, the entropies exactly); only the likelihood is minibatched.
+//! - **Per-state noise at large N**: `q(log σ²ᵢ) = N(mᵢ, sᵢ²)` for every state. With the
+//!   offsets that is `4N` parameters.
 //! - `q(log l) = N(m_l, s_l²)`, one reparameterised draw per step. Its gradient goes through the
 //!   Cholesky of `K_zz` and every `a_i`; we take it by a central difference of the minibatch
 //!   likelihood at the same draws (two more evaluations per step, `h = 1e-4`), which is exact
 //!   to `O(h²)` and far simpler than differentiating a Cholesky. Every other block has analytic
 //!   gradients (checked against finite differences in the tests).
+//!
+//! # The local step
+//! The `4N` per-state parameters are *local* in the sense of stochastic variational inference
+//! (Hoffman et al. 2013): each enters only its own state's terms and its ~10 comparisons. Adam
+//! on minibatches moves them badly — a state's parameters see a likelihood gradient only when
+//! one of its comparisons is drawn, scaled by `P / B`, and the prior's pull every step — so by
+//! default ([`InducingConfig::local_step`]) Adam fits only the global parameters (`q(log l)`,
+//! `q(v)`), with the per-state ones held fixed, and at the end of every window the per-state
+//! ones are fitted on every comparison with the global ones fixed at the window's average: the
+//! moments of `f_j − f_i` for all `P` comparisons once (`O(P·M²)`, as one full-data ELBO), then
+//! L-BFGS on the per-state terms, each iteration one vectorised Gauss–Hermite pass over the
+//! comparisons (`O(P)`). There the offsets' prior term is in closed form
+//! (`E[1/σ²ᵢ] = e^{−mᵢ + sᵢ²/2}`) and the noise's hyperprior by quadrature, so the local
+//! objective is deterministic. A minibatch step then costs `O(B·M² + M³)`, independent of `N`.
+//! With `local_step = false` every parameter is stepped by Adam on minibatches, the per-state
+//! terms at one reparameterised draw of each `log σ²ᵢ` per step (`O(N)` per step).
 //!
 //! # The estimator
 //! The value leaves out the constant `½(1 + ln 2π)` of each of the `N + 1` hyperparameter
@@ -87,6 +100,12 @@ pub struct InducingConfig {
     pub tolerance: f64,
     /// Jitter added to the diagonal of `K_zz`.
     pub jitter: f64,
+    /// Optimise the `4N` per-state parameters (offsets and noise) exactly at the end of every
+    /// window — L-BFGS on every comparison with the global `q(v)` and `q(l)` fixed, SVI's local
+    /// step — and Adam only the global ones on minibatches; `false`: Adam all of them on
+    /// minibatches (each state's parameters then see a likelihood gradient only when one of
+    /// its comparisons is drawn).
+    pub local_step: bool,
 }
 
 impl Default for InducingConfig {
@@ -101,6 +120,7 @@ impl Default for InducingConfig {
             window: 100,
             tolerance: 1e-4,
             jitter: 1e-6,
+            local_step: true,
         }
     }
 }
@@ -180,6 +200,10 @@ impl Layout {
     fn len(&self) -> usize {
         self.w_e().end
     }
+    /// Number of global parameters (`m_l, w_l, m, S`): the per-state ones follow them.
+    fn globals(&self) -> usize {
+        self.m_s().start
+    }
 }
 
 /// The inducing-point ELBO of a problem: inducing inputs, priors, quadrature.
@@ -194,7 +218,17 @@ pub struct InducingElbo<'a> {
 
 /// Gradients of the minibatch likelihood: in `m`, in `S` (dense lower), and per state
 /// `(state, ∂/∂eᵢ, ∂/∂tᵢ²)` for the offsets' means and variances.
-type LikGrad = (Vec<f64>, Mat<f64>, Vec<(usize, f64, f64)>);
+type LikGrad = (Vec<f64>, Mat<f64>, Vec<OffsetGrad>);
+
+/// `(state, ∂/∂eᵢ, ∂/∂tᵢ²)` of one comparison's likelihood term.
+type OffsetGrad = (usize, f64, f64);
+
+/// See [`InducingElbo::distances`].
+struct BatchDistances {
+    to_second: Vec<f64>,
+    to_first: Vec<f64>,
+    between: Vec<f64>,
+}
 
 /// The random draws of one step: the length-scale and noise normals, and the comparison batch.
 pub struct Draws {
@@ -203,8 +237,22 @@ pub struct Draws {
     batch: Vec<usize>,
 }
 
+/// Squared Euclidean distance; contiguous rows (every row of a standard-layout array) in four
+/// independent partial sums, which the compiler vectorises.
 fn sq_dist(a: ndarray::ArrayView1<'_, f64>, b: ndarray::ArrayView1<'_, f64>) -> f64 {
-    a.iter().zip(b).map(|(x, y)| (x - y).powi(2)).sum()
+    let (Some(a), Some(b)) = (a.as_slice(), b.as_slice()) else {
+        return a.iter().zip(b).map(|(x, y)| (x - y).powi(2)).sum();
+    };
+    let mut acc = [0.0f64; 4];
+    let (ca, cb) = (a.chunks_exact(4), b.chunks_exact(4));
+    let tail: f64 = ca.remainder().iter().zip(cb.remainder()).map(|(x, y)| (x - y) * (x - y)).sum();
+    for (x, y) in ca.zip(cb) {
+        for l in 0..4 {
+            let d = x[l] - y[l];
+            acc[l] += d * d;
+        }
+    }
+    (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail
 }
 
 impl<'a> InducingElbo<'a> {
@@ -230,6 +278,17 @@ impl<'a> InducingElbo<'a> {
         Draws {
             eps_l: StandardNormal.sample(&mut *rng),
             eps_s: (0..self.lay.n).map(|_| StandardNormal.sample(&mut *rng)).collect(),
+            batch: (0..batch).map(|_| rng.random_range(0..p)).collect(),
+        }
+    }
+
+    /// Draws for [`InducingElbo::eval_globals`]: the length-scale normal and the batch (no
+    /// per-state draws).
+    fn draw_globals(&self, batch: usize, rng: &mut dyn Rng) -> Draws {
+        let p = self.problem.pairs.len();
+        Draws {
+            eps_l: StandardNormal.sample(&mut *rng),
+            eps_s: Vec::new(),
             batch: (0..batch).map(|_| rng.random_range(0..p)).collect(),
         }
     }
@@ -263,6 +322,47 @@ impl<'a> InducingElbo<'a> {
         })
     }
 
+    /// The distances a batch's kernel columns need: `‖z_r − x_j‖` and `‖z_r − x_i‖` for every
+    /// inducing input `r` and comparison `(i, j)` (column-major, `M` per comparison), and
+    /// `‖x_i − x_j‖`. They do not depend on the length scale, so one step computes them once
+    /// for its three likelihood evaluations.
+    fn distances(&self, batch: &[usize]) -> BatchDistances {
+        let m = self.lay.m;
+        let x = &self.problem.x;
+        let mut d = BatchDistances {
+            to_second: Vec::with_capacity(m * batch.len()),
+            to_first: Vec::with_capacity(m * batch.len()),
+            between: Vec::with_capacity(batch.len()),
+        };
+        for &q in batch {
+            let pr = &self.problem.pairs[q];
+            let (xi, xj) = (x.row(pr.first), x.row(pr.second));
+            for zr in self.z.rows() {
+                d.to_second.push(sq_dist(zr, xj).sqrt());
+                d.to_first.push(sq_dist(zr, xi).sqrt());
+            }
+            d.between.push(sq_dist(xi, xj).sqrt());
+        }
+        d
+    }
+
+    /// For each comparison of a batch (given by its [`Self::distances`]): the column
+    /// `Δa = L_z⁻¹ (k_z(x_j) − k_z(x_i))` (an `M × B` matrix) and the prior variance of
+    /// `f_j − f_i`, `2 − 2 k(x_i, x_j)`. The kernel values come from the vectorised
+    /// [`Kernel::eval_many`].
+    fn differences(&self, ul: f64, chol: &Cholesky, dist: &BatchDistances) -> (Mat<f64>, Vec<f64>) {
+        let m = self.lay.m;
+        let b = dist.between.len();
+        let k = self.kernel(ul);
+        let (mut kj, mut ki, mut kij) = (vec![0.0; m * b], vec![0.0; m * b], vec![0.0; b]);
+        k.eval_many(&dist.to_second, &mut kj);
+        k.eval_many(&dist.to_first, &mut ki);
+        k.eval_many(&dist.between, &mut kij);
+        let da = Mat::<f64>::from_fn(m, b, |r, c| kj[c * m + r] - ki[c * m + r]);
+        let prior_var = kij.iter().map(|k| 2.0 - 2.0 * k).collect();
+        (chol.solve_lower(&da), prior_var)
+    }
+
     /// The minibatch likelihood `(P/B) Σ E[log σ(sign·(r_j − r_i))]` at length scale `e^{ul}`,
     /// with `r = f + ε` and the offsets `q(εᵢ) = N(eᵢ, t2ᵢ)`; gradients in `m`, `S` (dense lower)
     /// and the offsets when `grad`.
@@ -275,6 +375,7 @@ impl<'a> InducingElbo<'a> {
         offset: &[f64],
         t2: &[f64],
         batch: &[usize],
+        dist: &BatchDistances,
         grad: bool,
     ) -> Result<(f64, Option<LikGrad>)> {
         let m = self.lay.m;
@@ -282,24 +383,8 @@ impl<'a> InducingElbo<'a> {
         if b == 0 {
             return Ok((0.0, grad.then(|| (vec![0.0; m], Mat::zeros(m, m), Vec::new()))));
         }
-        let k = self.kernel(ul);
         let chol = self.kzz_chol(ul)?;
-        let x = &self.problem.x;
-        // Columns k_z(x_j) − k_z(x_i), and the prior variance of f_j − f_i.
-        let mut da = Mat::<f64>::zeros(m, b);
-        let mut prior_var = vec![0.0; b];
-        for (c, &q) in batch.iter().enumerate() {
-            let pr = &self.problem.pairs[q];
-            for r in 0..m {
-                let kj = k.eval(sq_dist(self.z.row(r), x.row(pr.second)).sqrt());
-                let ki = k.eval(sq_dist(self.z.row(r), x.row(pr.first)).sqrt());
-                da[(r, c)] = kj - ki;
-            }
-            let kij = k.eval(sq_dist(x.row(pr.first), x.row(pr.second)).sqrt());
-            prior_var[c] = 2.0 - 2.0 * kij;
-        }
-        // Δa = L⁻¹ (k_zj − k_zi), Δb = Sᵀ Δa.
-        let da = chol.solve_lower(&da);
+        let (da, prior_var) = self.differences(ul, &chol, dist);
         let db = s.transpose() * &da;
         let mean = &p[self.lay.mean()];
         let scale = self.problem.pairs.len() as f64 / b as f64;
@@ -353,11 +438,6 @@ impl<'a> InducingElbo<'a> {
     pub fn eval(&self, p: &[f64], d: &Draws) -> Result<(f64, Vec<f64>)> {
         let lay = self.lay;
         let mut grad = vec![0.0; lay.len()];
-        let (m_l, w_l) = (p[Layout::M_L], p[Layout::W_L]);
-        let ul = m_l + w_l.exp() * d.eps_l;
-        if !ul.is_finite() {
-            return Err(Error::Diverged("the length-scale draw is not finite".into()));
-        }
         let m_s = &p[lay.m_s()];
         let w_s = &p[lay.w_s()];
         let us: Vec<f64> = (0..lay.n).map(|i| m_s[i] + w_s[i].exp() * d.eps_s[i]).collect();
@@ -365,14 +445,60 @@ impl<'a> InducingElbo<'a> {
         let offset = &p[lay.e()];
         let w_e = &p[lay.w_e()];
         let t2: Vec<f64> = w_e.iter().map(|w| (2.0 * w).exp()).collect();
+        let (mut value, g_offset) = self.eval_globals(p, offset, &t2, d, &mut grad)?;
+        // Offsets: the likelihood's gradients in eᵢ and tᵢ² (= e^{2 w_eᵢ}), and per state
+        // E_q[log N(εᵢ; 0, σ²ᵢ)] + H(q(εᵢ)) = −½ uᵢ − (eᵢ² + tᵢ²)/(2σ²ᵢ) + w_eᵢ + ½ (zero when
+        // q(εᵢ) is the prior).
+        let (mut g_e, mut g_t2) = (vec![0.0; lay.n], vec![0.0; lay.n]);
+        for (i, ge, gt) in g_offset {
+            g_e[i] += ge;
+            g_t2[i] += gt;
+        }
+        // Noise: the offsets' prior term through σ² = e^u, the HalfCauchy prior (with Jacobian)
+        // and the entropy of every state's q(log σ²).
+        let (ms0, ws0, e0, we0) = (lay.m_s().start, lay.w_s().start, lay.e().start, lay.w_e().start);
+        for i in 0..lay.n {
+            let second_moment = offset[i] * offset[i] + t2[i];
+            value += -0.5 * us[i] - 0.5 * second_moment / sigma2[i] + w_e[i] + 0.5;
+            grad[e0 + i] = g_e[i] - offset[i] / sigma2[i];
+            grad[we0 + i] = (g_t2[i] - 0.5 / sigma2[i]) * 2.0 * t2[i] + 1.0;
+            let (pv, pg) = self.priors.noise.log_density_of_log(us[i]);
+            value += pv + w_s[i];
+            let gu = -0.5 + 0.5 * second_moment / sigma2[i] + pg;
+            grad[ms0 + i] = gu;
+            grad[ws0 + i] = gu * d.eps_s[i] * w_s[i].exp() + 1.0;
+        }
+        Ok((value, grad))
+    }
+
+    /// [`InducingElbo::eval`] without the per-state terms: the value and gradient in the global
+    /// parameters (the first [`Layout::globals`] entries of `p` and `grad`; the rest are not
+    /// read or written) with the offsets `q(εᵢ) = N(offsetᵢ, t2ᵢ)` held fixed — the minibatch
+    /// likelihood, the length scale's prior and entropy, minus the KL of `q(v)`. Also returns
+    /// the likelihood's gradients in the offsets, two entries per comparison.
+    fn eval_globals(
+        &self,
+        p: &[f64],
+        offset: &[f64],
+        t2: &[f64],
+        d: &Draws,
+        grad: &mut [f64],
+    ) -> Result<(f64, Vec<OffsetGrad>)> {
+        let lay = self.lay;
+        let (m_l, w_l) = (p[Layout::M_L], p[Layout::W_L]);
+        let ul = m_l + w_l.exp() * d.eps_l;
+        if !ul.is_finite() {
+            return Err(Error::Diverged("the length-scale draw is not finite".into()));
+        }
         let s = self.s_matrix(p);
-        let (lik, g) = self.likelihood(ul, p, &s, offset, &t2, &d.batch, true)?;
+        let dist = self.distances(&d.batch);
+        let (lik, g) = self.likelihood(ul, p, &s, offset, t2, &d.batch, &dist, true)?;
         let mut value = lik;
         let Some((g_mean, g_s, g_offset)) = g else { unreachable!("gradients were requested") };
         // Length scale: central difference of the likelihood at the same draws.
         let h = 1e-4;
-        let up = self.likelihood(ul + h, p, &s, offset, &t2, &d.batch, false)?.0;
-        let dn = self.likelihood(ul - h, p, &s, offset, &t2, &d.batch, false)?.0;
+        let up = self.likelihood(ul + h, p, &s, offset, t2, &d.batch, &dist, false)?.0;
+        let dn = self.likelihood(ul - h, p, &s, offset, t2, &d.batch, &dist, false)?.0;
         let (lp, glp) = self.priors.lengthscale.log_density_of_log(ul);
         value += lp;
         let g_ul = (up - dn) / (2.0 * h) + glp;
@@ -399,49 +525,142 @@ impl<'a> InducingElbo<'a> {
             }
         }
         value -= kl;
-        // Offsets: the likelihood's gradients in eᵢ and tᵢ² (= e^{2 w_eᵢ}), and per state
-        // E_q[log N(εᵢ; 0, σ²ᵢ)] + H(q(εᵢ)) = −½ uᵢ − (eᵢ² + tᵢ²)/(2σ²ᵢ) + w_eᵢ + ½ (zero when
-        // q(εᵢ) is the prior).
-        let (mut g_e, mut g_t2) = (vec![0.0; lay.n], vec![0.0; lay.n]);
-        for (i, ge, gt) in g_offset {
-            g_e[i] += ge;
-            g_t2[i] += gt;
-        }
-        // Noise: the offsets' prior term through σ² = e^u, the HalfCauchy prior (with Jacobian)
-        // and the entropy of every state's q(log σ²).
-        let (ms0, ws0, e0, we0) = (lay.m_s().start, lay.w_s().start, lay.e().start, lay.w_e().start);
-        for i in 0..lay.n {
-            let second_moment = offset[i] * offset[i] + t2[i];
-            value += -0.5 * us[i] - 0.5 * second_moment / sigma2[i] + w_e[i] + 0.5;
-            grad[e0 + i] = g_e[i] - offset[i] / sigma2[i];
-            grad[we0 + i] = (g_t2[i] - 0.5 / sigma2[i]) * 2.0 * t2[i] + 1.0;
-            let (pv, pg) = self.priors.noise.log_density_of_log(us[i]);
-            value += pv + w_s[i];
-            let gu = -0.5 + 0.5 * second_moment / sigma2[i] + pg;
-            grad[ms0 + i] = gu;
-            grad[ws0 + i] = gu * d.eps_s[i] * w_s[i].exp() + 1.0;
-        }
-        Ok((value, grad))
+        Ok((value, g_offset))
     }
 
-    /// The ELBO on every comparison at `p`, at the hyperparameter draws of `d` (its batch
-    /// unused), without gradients: the likelihood in chunks of [`FULL_VALUE_CHUNK`]
-    /// comparisons, so memory stays `O(chunk · M)`. Its value is [`InducingElbo::eval`]'s with
-    /// all comparisons as the batch.
-    pub fn full_value(&self, p: &[f64], d: &Draws) -> Result<f64> {
-        let lay = self.lay;
-        let rest = Draws { eps_l: d.eps_l, eps_s: d.eps_s.clone(), batch: Vec::new() };
-        let mut value = self.eval(p, &rest)?.0;
-        let ul = p[Layout::M_L] + p[Layout::W_L].exp() * d.eps_l;
-        let s = self.s_matrix(p);
-        let t2: Vec<f64> = p[lay.w_e()].iter().map(|w| (2.0 * w).exp()).collect();
-        let all: Vec<usize> = (0..self.problem.pairs.len()).collect();
-        let share = 1.0 / all.len().max(1) as f64;
+    /// Mean and variance of `f_j − f_i` under `q` for every comparison (in the problem's
+    /// order; ties get zeros), at length scale `e^{ul}` and the global parameters `g` — what
+    /// the likelihood needs besides the offsets. Computed in chunks of [`FULL_VALUE_CHUNK`]
+    /// comparisons (memory `O(chunk · M)` besides the `2P` results).
+    fn comparison_moments(&self, ul: f64, g: &[f64]) -> Result<(Vec<f64>, Vec<f64>)> {
+        let m = self.lay.m;
+        let chol = self.kzz_chol(ul)?;
+        let s = self.s_matrix(g);
+        let mean = &g[self.lay.mean()];
+        let pairs = self.problem.pairs.len();
+        let (mut mu, mut var) = (vec![0.0; pairs], vec![0.0; pairs]);
+        let all: Vec<usize> = (0..pairs).collect();
         for chunk in all.chunks(FULL_VALUE_CHUNK) {
-            // `likelihood` scales a batch by P / B; undo it so the chunks add to the full sum.
-            value += self.likelihood(ul, p, &s, &p[lay.e()], &t2, chunk, false)?.0 * chunk.len() as f64 * share;
+            let (da, prior_var) = self.differences(ul, &chol, &self.distances(chunk));
+            let db = s.transpose() * &da;
+            for (c, &q) in chunk.iter().enumerate() {
+                if self.problem.pairs[q].first == self.problem.pairs[q].second {
+                    continue;
+                }
+                let (mut a2, mut b2, mut mf) = (0.0, 0.0, 0.0);
+                for r in 0..m {
+                    a2 += da[(r, c)] * da[(r, c)];
+                    b2 += db[(r, c)] * db[(r, c)];
+                    mf += da[(r, c)] * mean[r];
+                }
+                mu[q] = mf;
+                var[q] = (prior_var[c] - a2).max(0.0) + b2;
+            }
         }
-        Ok(value)
+        Ok((mu, var))
+    }
+
+    /// The terms of the ELBO that hold the per-state parameters `x` (`4N` entries laid out as
+    /// `[m_s, w_s, e, w_e]`) given the comparisons' moments of `f` ([`Self::comparison_moments`]):
+    /// `(likelihood over every comparison, per-state terms)`, with the gradient of their sum in
+    /// `x` written to `grad` when given. The per-state terms are expectations under
+    /// `q(log σ²ᵢ) = N(m_sᵢ, e^{2 w_sᵢ})` — in closed form for the offsets' prior
+    /// (`E[1/σ²ᵢ] = e^{−m_sᵢ + s²ᵢ/2}`), by Gauss–Hermite quadrature for the noise's hyperprior —
+    /// where [`Self::eval`] takes one draw of each `log σ²ᵢ`.
+    fn local_terms(&self, mu: &[f64], var: &[f64], x: &[f64], grad: Option<&mut [f64]>) -> (f64, f64) {
+        let n = self.lay.n;
+        let (m_s, rest) = x.split_at(n);
+        let (w_s, rest) = rest.split_at(n);
+        let (e, w_e) = rest.split_at(n);
+        let t2: Vec<f64> = w_e.iter().map(|w| (2.0 * w).exp()).collect();
+        let pairs = &self.problem.pairs;
+        let mut lik = 0.0;
+        let (mut q_mean, mut q_var, mut idx) =
+            (Vec::with_capacity(pairs.len()), Vec::with_capacity(pairs.len()), Vec::new());
+        for (q, pr) in pairs.iter().enumerate() {
+            if pr.first == pr.second {
+                lik += crate::quadrature::log_sigmoid(0.0);
+                continue;
+            }
+            q_mean.push(pr.sign() * (mu[q] + e[pr.second] - e[pr.first]));
+            q_var.push(var[q] + t2[pr.first] + t2[pr.second]);
+            idx.push(q);
+        }
+        let k = q_mean.len();
+        let (mut v, mut gm, mut gv) = (vec![0.0; k], vec![0.0; k], vec![0.0; k]);
+        self.quadrature.expected_log_sigmoid_batch(&q_mean, &q_var, &mut v, &mut gm, &mut gv);
+        lik += v.iter().sum::<f64>();
+        let (mut g_e, mut g_t2) = (vec![0.0; n], vec![0.0; n]);
+        for (j, &q) in idx.iter().enumerate() {
+            let pr = &pairs[q];
+            let gmean = pr.sign() * gm[j];
+            g_e[pr.second] += gmean;
+            g_e[pr.first] -= gmean;
+            g_t2[pr.first] += gv[j];
+            g_t2[pr.second] += gv[j];
+        }
+        // Gauss–Hermite in probabilists' form: E[h(u)] ≈ Σ ω_k h(m + √2 s x_k) / √π.
+        let (nodes, weights) = (&self.quadrature.nodes, &self.quadrature.weights);
+        let norm = std::f64::consts::PI.sqrt().recip();
+        let mut states = 0.0;
+        let mut grad = grad;
+        let density = self.priors.noise.log_density_of_log_fn();
+        for i in 0..n {
+            let s = w_s[i].exp();
+            let inv_sigma2 = (-m_s[i] + 0.5 * s * s).exp();
+            let second_moment = e[i] * e[i] + t2[i];
+            let (mut hp, mut hp_m, mut hp_s) = (0.0, 0.0, 0.0);
+            for (x, w) in nodes.iter().zip(weights) {
+                let z = std::f64::consts::SQRT_2 * x;
+                let (pv, pg) = density(m_s[i] + s * z);
+                hp += w * pv;
+                hp_m += w * pg;
+                hp_s += w * pg * z;
+            }
+            let (hp, hp_m, hp_s) = (hp * norm, hp_m * norm, hp_s * norm);
+            states += -0.5 * m_s[i] - 0.5 * second_moment * inv_sigma2 + w_e[i] + 0.5 + hp + w_s[i];
+            if let Some(g) = grad.as_deref_mut() {
+                g[i] = -0.5 + 0.5 * second_moment * inv_sigma2 + hp_m;
+                g[n + i] = -0.5 * second_moment * inv_sigma2 * s * s + hp_s * s + 1.0;
+                g[2 * n + i] = g_e[i] - e[i] * inv_sigma2;
+                g[3 * n + i] = (g_t2[i] - 0.5 * inv_sigma2) * 2.0 * t2[i] + 1.0;
+            }
+        }
+        (lik, states)
+    }
+
+    /// SVI's local step: maximises the ELBO over the per-state parameters `x` (updated in
+    /// place; see [`Self::local_terms`]) with the global parameters `g` and the length-scale
+    /// draw `eps_l` fixed, by L-BFGS on every comparison. Returns `(likelihood, per-state
+    /// terms)` at the optimum. Each iteration is one Gauss–Hermite pass over the comparisons,
+    /// `O(P)`; the moments of `f` are computed once, `O(P·M²)`.
+    fn local_step(&self, g: &[f64], eps_l: f64, x: &mut [f64]) -> Result<(f64, f64)> {
+        let ul = g[Layout::M_L] + g[Layout::W_L].exp() * eps_l;
+        let (mu, var) = self.comparison_moments(ul, g)?;
+        crate::optim::lbfgs_maximise(x, LOCAL_STEP_ITERATIONS, LOCAL_STEP_HISTORY, LOCAL_STEP_TOLERANCE, |x, grad| {
+            let (lik, states) = self.local_terms(&mu, &var, x, Some(grad));
+            Ok(lik + states)
+        })?;
+        Ok(self.local_terms(&mu, &var, x, None))
+    }
+
+    /// The global parameters' own terms of the ELBO at length-scale draw `eps_l`: the length
+    /// scale's prior and entropy minus the KL of `q(v)` (no likelihood).
+    fn global_terms(&self, g: &[f64], eps_l: f64) -> Result<f64> {
+        let none = Draws { eps_l, eps_s: Vec::new(), batch: Vec::new() };
+        let mut grad = vec![0.0; self.lay.globals()];
+        Ok(self.eval_globals(g, &[], &[], &none, &mut grad)?.0)
+    }
+
+    /// The ELBO on every comparison at `p`, without gradients, at the length-scale draw
+    /// `eps_l` and with the per-state terms in expectation (see [`Self::local_terms`]; one
+    /// draw of each `log σ²ᵢ` would add noise of order √N nats). Memory `O(chunk · M + P)`.
+    pub fn expected_value(&self, p: &[f64], eps_l: f64) -> Result<f64> {
+        let g = &p[..self.lay.globals()];
+        let ul = g[Layout::M_L] + g[Layout::W_L].exp() * eps_l;
+        let (mu, var) = self.comparison_moments(ul, g)?;
+        let (lik, states) = self.local_terms(&mu, &var, &p[self.lay.globals()..], None);
+        Ok(lik + states + self.global_terms(g, eps_l)?)
     }
 
     /// Starting parameters: `l` at its prior mode, noise 1, `q(v)` at the prior scaled by 0.1,
@@ -464,8 +683,15 @@ impl<'a> InducingElbo<'a> {
 /// States per block of [`InducingPredictor::predict`].
 const PREDICT_BLOCK: usize = 4096;
 
-/// Comparisons per chunk of [`InducingElbo::full_value`].
+/// Comparisons per chunk of [`InducingElbo::comparison_moments`].
 const FULL_VALUE_CHUNK: usize = 2048;
+
+/// Most L-BFGS iterations of one local step, its memory and its relative tolerance (at N = 10⁴:
+/// 15–30 iterations a window; 1e-10 took 50–60 for a local optimum 0.2 nats higher and the
+/// same stop, 0.04 nats higher, in 23 % more time).
+const LOCAL_STEP_ITERATIONS: usize = 200;
+const LOCAL_STEP_HISTORY: usize = 6;
+const LOCAL_STEP_TOLERANCE: f64 = 1e-7;
 
 /// The Cholesky factor of `K_zz + jitter·I`.
 fn kzz_cholesky(z: &Array2<f64>, k: Kernel, jitter: f64) -> Result<Cholesky> {
@@ -582,6 +808,34 @@ impl StateOffsets {
     }
 }
 
+/// The per-state parameters `[m_s, w_s, e, w_e]` between two local steps, with what every
+/// minibatch step reads of them.
+struct LocalState {
+    x: Vec<f64>,
+    n: usize,
+    /// Offset variances `tᵢ² = e^{2 w_eᵢ}`.
+    t2: Vec<f64>,
+    /// The per-state terms of the ELBO (constant between local steps).
+    states: f64,
+}
+
+impl LocalState {
+    fn new(x: Vec<f64>, n: usize) -> Self {
+        let mut st = Self { x, n, t2: Vec::new(), states: 0.0 };
+        st.refresh(0.0);
+        st
+    }
+
+    fn refresh(&mut self, states: f64) {
+        self.t2 = self.x[3 * self.n..].iter().map(|w| (2.0 * w).exp()).collect();
+        self.states = states;
+    }
+
+    fn offset(&self) -> &[f64] {
+        &self.x[2 * self.n..3 * self.n]
+    }
+}
+
 /// Fits inducing-point GP-PTR.
 pub fn fit_inducing(
     problem: &PtrProblem,
@@ -590,6 +844,40 @@ pub fn fit_inducing(
     rng: &mut dyn Rng,
     observer: &mut dyn Observer,
 ) -> Result<InducingPosterior> {
+    let (z, p, run) = fit_parameters(problem, priors, config, rng, observer)?;
+    let lay = Layout { m: z.nrows(), n: problem.n() };
+    let scale = Array2::from_shape_fn((lay.m, lay.m), |(k, l)| match l.cmp(&k) {
+        std::cmp::Ordering::Greater => 0.0,
+        std::cmp::Ordering::Equal => p[lay.s(k, k)].exp(),
+        std::cmp::Ordering::Less => p[lay.s(k, l)],
+    });
+    Ok(InducingPosterior {
+        priors: *priors,
+        z,
+        log_lengthscale: (p[Layout::M_L], p[Layout::W_L].exp()),
+        mean: p[lay.mean()].iter().copied().collect(),
+        scale,
+        log_noise_mean: p[lay.m_s()].iter().copied().collect(),
+        offsets: StateOffsets {
+            states: problem.x.clone(),
+            mean: p[lay.e()].iter().copied().collect(),
+            sd: p[lay.w_e()].iter().map(|w| w.exp()).collect(),
+        },
+        elbo_trace: run.trace,
+        full_elbo_trace: run.checks,
+        converged: run.converged,
+    })
+}
+
+/// [`fit_inducing`]'s optimisation: the inducing inputs, every variational parameter (in
+/// [`Layout`] order) and the ascent's record.
+fn fit_parameters(
+    problem: &PtrProblem,
+    priors: &PtrPriors,
+    config: &InducingConfig,
+    rng: &mut dyn Rng,
+    observer: &mut dyn Observer,
+) -> Result<(Array2<f64>, Vec<f64>, super::fit::Ascent)> {
     config.validate()?;
     for p in [priors.lengthscale, priors.noise] {
         p.validate().map_err(Error::InvalidConfig)?;
@@ -605,33 +893,51 @@ pub fn fit_inducing(
         tolerance: config.tolerance,
         label: "inducing-point ADVI",
     };
-    // The convergence check's draws, fixed for the whole fit: between two checks only the
-    // parameters change, so a rise is the ELBO's, not the draws' noise.
-    let fixed = elbo.draw(0, rng);
-    let mut check = |params: &[f64]| elbo.full_value(params, &fixed);
-    let run = stochastic_ascent(elbo.initial(), &schedule, observer, Some(&mut check), |params| {
-        let d = elbo.draw(batch, rng);
-        elbo.eval(params, &d)
-    })?;
-    let (p, trace, converged) = (run.params, run.trace, run.converged);
     let lay = elbo.lay;
-    let s = elbo.s_matrix(&p);
-    Ok(InducingPosterior {
-        priors: *priors,
-        z: elbo.z.clone(),
-        log_lengthscale: (p[Layout::M_L], p[Layout::W_L].exp()),
-        mean: p[lay.mean()].iter().copied().collect(),
-        scale: Array2::from_shape_fn((lay.m, lay.m), |(k, l)| s[(k, l)]),
-        log_noise_mean: p[lay.m_s()].iter().copied().collect(),
-        offsets: StateOffsets {
-            states: problem.x.clone(),
-            mean: p[lay.e()].iter().copied().collect(),
-            sd: p[lay.w_e()].iter().map(|w| w.exp()).collect(),
-        },
-        elbo_trace: trace,
-        full_elbo_trace: run.checks,
-        converged,
-    })
+    let (p, run) = if config.local_step {
+        // Adam on the global parameters only; the per-state ones are set by the local step at
+        // the end of every window (at the window's averaged globals), and the check is the
+        // full-data ELBO there, with the per-state terms in expectation.
+        let init = elbo.initial();
+        let (globals, locals) = init.split_at(lay.globals());
+        let mut start = LocalState::new(locals.to_vec(), lay.n);
+        // The per-state terms at the start (they do not depend on f's moments).
+        let zeros = vec![0.0; problem.pairs.len()];
+        start.refresh(elbo.local_terms(&zeros, &zeros, &start.x, None).1);
+        let locals = std::cell::RefCell::new(start);
+        let eps_l: f64 = StandardNormal.sample(&mut *rng);
+        let mut check = |g: &[f64]| -> Result<f64> {
+            let mut st = locals.borrow_mut();
+            let (lik, states) = elbo.local_step(g, eps_l, &mut st.x)?;
+            st.refresh(states);
+            Ok(lik + states + elbo.global_terms(g, eps_l)?)
+        };
+        let run = stochastic_ascent(globals.to_vec(), &schedule, observer, Some(&mut check), |g| {
+            let st = locals.borrow();
+            let d = elbo.draw_globals(batch, rng);
+            let mut grad = vec![0.0; g.len()];
+            let (value, _) = elbo.eval_globals(g, st.offset(), &st.t2, &d, &mut grad)?;
+            Ok((value + st.states, grad))
+        })?;
+        if run.checks.is_empty() {
+            // Shorter than one window: the per-state parameters have not been fitted yet.
+            check(&run.params)?;
+        }
+        let mut p = run.params.clone();
+        p.extend_from_slice(&locals.borrow().x);
+        (p, run)
+    } else {
+        // The convergence check's length-scale draw, fixed for the whole fit: between two
+        // checks only the parameters change, so a rise is the ELBO's, not the draw's noise.
+        let eps_l: f64 = StandardNormal.sample(&mut *rng);
+        let mut check = |params: &[f64]| elbo.expected_value(params, eps_l);
+        let run = stochastic_ascent(elbo.initial(), &schedule, observer, Some(&mut check), |params| {
+            let d = elbo.draw(batch, rng);
+            elbo.eval(params, &d)
+        })?;
+        (run.params.clone(), run)
+    };
+    Ok((elbo.z, p, run))
 }
 
 /// Predictions of an inducing-point posterior: the noise-free reward `f(x)` given `q(v)`,
@@ -748,6 +1054,116 @@ mod tests {
         }
     }
 
+    /// The per-state parameters of a random point, in the local step's layout.
+    fn local_block(elbo: &InducingElbo<'_>, p: &[f64]) -> Vec<f64> {
+        p[elbo.lay.globals()..].to_vec()
+    }
+
+    #[test]
+    fn local_terms_gradient_matches_finite_differences() {
+        let prob = problem(15, 2, 1);
+        let mut rng = rng_from_seed(2);
+        let z = kmeans_inducing(prob.x.view(), 5, 3, &mut rng);
+        let elbo = InducingElbo::new(&prob, PtrPriors::default(), z, 13, 1e-6);
+        let p: Vec<f64> = (0..elbo.len()).map(|i| ((i as f64) * 0.61).sin() * 0.4).collect();
+        let (mu, var) = elbo.comparison_moments(0.2, &p[..elbo.lay.globals()]).unwrap();
+        let x = local_block(&elbo, &p);
+        let f = |x: &[f64]| {
+            let (a, b) = elbo.local_terms(&mu, &var, x, None);
+            a + b
+        };
+        let mut g = vec![0.0; x.len()];
+        elbo.local_terms(&mu, &var, &x, Some(&mut g));
+        let h = 1e-6;
+        for i in 0..x.len() {
+            let (mut up, mut dn) = (x.clone(), x.clone());
+            up[i] += h;
+            dn[i] -= h;
+            let fd = (f(&up) - f(&dn)) / (2.0 * h);
+            assert!((fd - g[i]).abs() < 1e-6 * fd.abs().max(1.0), "param {i}: fd {fd} vs analytic {}", g[i]);
+        }
+    }
+
+    /// The local step's objective is the ELBO: the full-data likelihood of [`InducingElbo::eval`]
+    /// at every comparison, and its per-state terms averaged over the draws of `log σ²ᵢ`.
+    #[test]
+    fn local_terms_are_the_expectation_of_the_per_state_draws() {
+        let prob = problem(20, 2, 3);
+        let mut rng = rng_from_seed(4);
+        let z = kmeans_inducing(prob.x.view(), 6, 3, &mut rng);
+        let elbo = InducingElbo::new(&prob, PtrPriors::default(), z, 20, 1e-6);
+        let p: Vec<f64> = (0..elbo.len()).map(|i| ((i as f64) * 0.37).cos() * 0.5).collect();
+        let full = elbo.draw_full(&mut rng);
+        let ul = p[Layout::M_L] + p[Layout::W_L].exp() * full.eps_l;
+        let g = &p[..elbo.lay.globals()];
+        let (mu, var) = elbo.comparison_moments(ul, g).unwrap();
+        let (lik, states) = elbo.local_terms(&mu, &var, &local_block(&elbo, &p), None);
+        let want = lik + states + elbo.global_terms(g, full.eps_l).unwrap();
+        let draws = 20_000;
+        let values: Vec<f64> = (0..draws)
+            .map(|_| {
+                let mut d = elbo.draw_full(&mut rng);
+                d.eps_l = full.eps_l;
+                elbo.eval(&p, &d).unwrap().0
+            })
+            .collect();
+        let mean = values.iter().sum::<f64>() / draws as f64;
+        let se = (values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (draws - 1) as f64 / draws as f64).sqrt();
+        assert!((mean - want).abs() < 4.0 * se, "Monte Carlo {mean} ± {se} vs {want}");
+    }
+
+    #[test]
+    fn the_local_step_is_a_stationary_point_of_the_per_state_terms() {
+        let prob = problem(40, 2, 5);
+        let mut rng = rng_from_seed(6);
+        let z = kmeans_inducing(prob.x.view(), 6, 3, &mut rng);
+        let elbo = InducingElbo::new(&prob, PtrPriors::default(), z, 13, 1e-6);
+        let p: Vec<f64> = (0..elbo.len()).map(|i| ((i as f64) * 0.37).cos() * 0.5).collect();
+        let g = &p[..elbo.lay.globals()];
+        let mut x = elbo.initial()[elbo.lay.globals()..].to_vec();
+        let ul = g[Layout::M_L] + g[Layout::W_L].exp() * 0.3;
+        let (mu, var) = elbo.comparison_moments(ul, g).unwrap();
+        let largest = |x: &[f64]| {
+            let mut grad = vec![0.0; x.len()];
+            elbo.local_terms(&mu, &var, x, Some(&mut grad));
+            grad.iter().fold(0.0f64, |m, v| m.max(v.abs()))
+        };
+        let (before, at_start) = (elbo.local_terms(&mu, &var, &x, None), largest(&x));
+        let (lik, states) = elbo.local_step(g, 0.3, &mut x).unwrap();
+        assert!(lik + states > before.0 + before.1 + 1.0, "{before:?} -> {:?}", (lik, states));
+        // Stopped by the relative tolerance (1e-7 of the ELBO per iteration), not at 0 exactly.
+        let worst = largest(&x);
+        assert!(worst < 1e-3 * at_start && worst < 2e-3, "largest gradient entry {at_start} -> {worst}");
+    }
+
+    /// With few comparisons per step, Adam moves each state's parameters only when one of its
+    /// comparisons is drawn; the local step fits them on all of them, and after the same
+    /// number of steps the ELBO is higher.
+    #[test]
+    fn the_local_step_reaches_a_higher_elbo_than_minibatch_updates_of_the_per_state_terms() {
+        let prob = problem(800, 2, 8);
+        let values: Vec<f64> = [true, false]
+            .into_iter()
+            .map(|local_step| {
+                let cfg = InducingConfig {
+                    points: 12,
+                    batch: 32,
+                    max_iterations: 2000,
+                    tolerance: 0.0,
+                    local_step,
+                    ..InducingConfig::default()
+                };
+                let (z, p, _) =
+                    fit_parameters(&prob, &PtrPriors::default(), &cfg, &mut rng_from_seed(9), &mut Silent).unwrap();
+                InducingElbo::new(&prob, PtrPriors::default(), z, cfg.quadrature_nodes, cfg.jitter)
+                    .expected_value(&p, 0.0)
+                    .unwrap()
+            })
+            .collect();
+        // Measured: −1925.8 against −1945.0.
+        assert!(values[0] > values[1] + 10.0, "ELBO with the local step {:.2}, without {:.2}", values[0], values[1]);
+    }
+
     #[test]
     fn minibatch_elbo_is_unbiased() {
         let prob = problem(30, 2, 3);
@@ -770,17 +1186,20 @@ mod tests {
         assert!((mean - full).abs() < 0.01 * full.abs(), "minibatch mean {mean} vs full {full}");
     }
 
+    /// Without per-state randomness (every `q(log σ²ᵢ)` sd tiny), the full-data value in chunks
+    /// is [`InducingElbo::eval`] with every comparison as one batch.
     #[test]
-    fn full_value_is_the_elbo_on_every_comparison_across_chunks() {
+    fn expected_value_is_the_elbo_on_every_comparison_across_chunks() {
         let prob = problem(600, 2, 3);
         assert!(prob.pairs.len() > FULL_VALUE_CHUNK, "the comparisons must span more than one chunk");
         let mut rng = rng_from_seed(4);
         let z = kmeans_inducing(prob.x.view(), 8, 3, &mut rng);
         let elbo = InducingElbo::new(&prob, PtrPriors::default(), z, 20, 1e-6);
-        let p: Vec<f64> = (0..elbo.len()).map(|i| ((i as f64) * 0.37).cos() * 0.3).collect();
+        let mut p: Vec<f64> = (0..elbo.len()).map(|i| ((i as f64) * 0.37).cos() * 0.3).collect();
+        p[elbo.lay.w_s()].iter_mut().for_each(|w| *w = -30.0);
         let d = elbo.draw_full(&mut rng);
         let (whole, _) = elbo.eval(&p, &d).unwrap();
-        let chunked = elbo.full_value(&p, &d).unwrap();
+        let chunked = elbo.expected_value(&p, d.eps_l).unwrap();
         assert!((whole - chunked).abs() < 1e-9 * whole.abs(), "one batch {whole} vs chunks {chunked}");
     }
 

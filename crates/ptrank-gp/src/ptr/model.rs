@@ -297,17 +297,14 @@ impl<'a> PtrElbo<'a> {
         let (vl, gl) = self.priors.lengthscale.log_density_of_log(ul);
         let mut value = vl;
         let mut g = Vec::with_capacity(us.len());
-        if let Prior::HalfCauchy { scale } = self.priors.noise {
-            // The paper's noise prior, for every state at once without libm: with v = u − ln β,
-            // log p(e^u) + u = ln(2/(πβ)) − softplus(2v) + u, whose derivative is 1 − 2σ(2v).
-            let (ln_scale, norm) = (scale.ln(), (2.0 / (std::f64::consts::PI * scale)).ln());
+        if let Prior::HalfCauchy { .. } = self.priors.noise {
+            // The paper's noise prior, for every state at once without libm.
             let mut sum = 0.0;
+            let density = self.priors.noise.log_density_of_log_fn();
             for &u in us {
-                let v = 2.0 * (u - ln_scale);
-                sum += norm - crate::fastmath::softplus(v) + u;
-                let e = crate::fastmath::exp_nonpositive(-v.abs());
-                let sig = if v >= 0.0 { 1.0 } else { e } / (1.0 + e);
-                g.push(1.0 - 2.0 * sig);
+                let (v, d) = density(u);
+                sum += v;
+                g.push(d);
             }
             return (value + sum, gl, g);
         }
