@@ -113,6 +113,10 @@ pub struct InducingBenchArgs {
     /// window (true) or by Adam on minibatches with the rest (false).
     #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
     pub local_step: bool,
+    /// `[inducing] offset_coupling`: couple each state's offset to its own smooth reward
+    /// (needs the local step; default: as `--local-step`).
+    #[arg(long, action = clap::ArgAction::Set)]
+    pub offset_coupling: Option<bool>,
     /// Seed of data, comparisons and fit.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -200,6 +204,10 @@ struct InducingTiming {
     /// `|inducing − dense| / |dense|`, the inducing full-data ELBO with the `½(N + 1)(1 + ln 2π)`
     /// its objective leaves out (the hyperparameter entropies' constants) added back.
     elbo_relative_gap: Option<f64>,
+    /// The inducing fit's length scale (variational median).
+    lengthscale: f64,
+    /// The dense fit's length scale.
+    dense_lengthscale: Option<f64>,
 }
 
 fn run_inducing(args: &InducingBenchArgs) -> Result<()> {
@@ -211,6 +219,7 @@ fn run_inducing(args: &InducingBenchArgs) -> Result<()> {
     config.inducing.points = args.inducing;
     config.inducing.batch = args.batch;
     config.inducing.local_step = args.local_step;
+    config.inducing.offset_coupling = args.offset_coupling.unwrap_or(args.local_step);
     if let Some(it) = args.max_iterations {
         config.inducing.max_iterations = it;
     }
@@ -224,7 +233,7 @@ fn run_inducing(args: &InducingBenchArgs) -> Result<()> {
     let x = demos.stacked_obs();
     let mean = ptrank_core::RewardModel::reward_batch(&model, x.view())?;
     let rho_truth = spearman_rho(mean.as_slice().unwrap_or(&[]), &truth);
-    let (dense_fit_s, rho_dense, dense_elbo) = if args.compare_dense {
+    let (dense_fit_s, rho_dense, dense_elbo, dense_l) = if args.compare_dense {
         let dense_cfg = GpPtrConfig { inference: ptrank_learn::gp_ptr::Inference::Dense, ..GpPtrConfig::default() };
         let t = Instant::now();
         let dense =
@@ -238,9 +247,9 @@ fn run_inducing(args: &InducingBenchArgs) -> Result<()> {
         }
         write_text(&args.out.join("dense_rewards.csv"), &out)?;
         let rho = spearman_rho(mean.as_slice().unwrap_or(&[]), dm.as_slice().unwrap_or(&[]));
-        (Some(s), rho, Some(dense.report().final_elbo))
+        (Some(s), rho, Some(dense.report().final_elbo), Some(dense.report().lengthscale))
     } else {
-        (None, None, None)
+        (None, None, None, None)
     };
     let r = model.report();
     let comparable = r.full_elbo.unwrap_or(r.final_elbo)
@@ -263,6 +272,8 @@ fn run_inducing(args: &InducingBenchArgs) -> Result<()> {
         spearman_vs_dense: rho_dense,
         dense_final_elbo: dense_elbo,
         elbo_relative_gap: dense_elbo.map(|d| (comparable - d).abs() / d.abs()),
+        lengthscale: r.lengthscale,
+        dense_lengthscale: dense_l,
     };
     std::fs::create_dir_all(&args.out).with_context(|| format!("{}: cannot create", args.out.display()))?;
     let mut out = String::from("reward\n");

@@ -501,6 +501,9 @@ impl GpPtr {
                     store.insert("states", q.offsets.states.clone().into_dyn());
                     store.insert("offset_mean", dyn1(&q.offsets.mean));
                     store.insert("offset_sd", dyn1(&q.offsets.sd));
+                    if !q.offsets.coupling.is_empty() {
+                        store.insert("offset_coupling", dyn1(&q.offsets.coupling));
+                    }
                 }
                 store
                     .insert("log_lengthscale", Array1::from(vec![q.log_lengthscale.0, q.log_lengthscale.1]).into_dyn());
@@ -564,7 +567,13 @@ impl GpPtr {
                         "array `offset_sd` holds a standard deviation that is not positive",
                     ));
                 }
-                StateOffsets { states, mean, sd }
+                // Couplings: absent without offset coupling and in older folders.
+                let coupling = if store.contains("offset_coupling") {
+                    vec_of(store.take("offset_coupling", &[Some(n)], &wpath)?)?
+                } else {
+                    Array1::zeros(0)
+                };
+                StateOffsets { states, mean, sd, coupling }
             } else {
                 StateOffsets::none(dim)
             };

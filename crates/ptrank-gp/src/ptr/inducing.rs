@@ -106,6 +106,13 @@ pub struct InducingConfig {
     /// minibatches (each state's parameters then see a likelihood gradient only when one of
     /// its comparisons is drawn).
     pub local_step: bool,
+    /// Couple each state's offset to its own smooth reward: `q(εᵢ | fᵢ) = N(eᵢ + cᵢ (fᵢ − E fᵢ),
+    /// tᵢ²)`, one more parameter `cᵢ` per state, instead of `q(εᵢ)` independent of `f`. The
+    /// posterior of `(fᵢ, εᵢ)` given a state's data is anti-correlated (the data fix their sum
+    /// `rᵢ`); with `cᵢ` the family holds that. Needs `local_step` (the `cᵢ` are fitted
+    /// there). Measured (docs/PERFORMANCE.md): at N = 2000 a fifth of the ELBO gap to the dense
+    /// fit closed, at N = 10⁴ 115 nats higher, for 1.2–1.4× the time per step.
+    pub offset_coupling: bool,
 }
 
 impl Default for InducingConfig {
@@ -121,6 +128,7 @@ impl Default for InducingConfig {
             tolerance: 1e-4,
             jitter: 1e-6,
             local_step: true,
+            offset_coupling: true,
         }
     }
 }
@@ -156,16 +164,23 @@ impl InducingConfig {
         if self.tolerance.is_nan() || self.tolerance < 0.0 || self.jitter.is_nan() || self.jitter <= 0.0 {
             return bad("tolerance must be non-negative and jitter positive");
         }
+        if self.offset_coupling && !self.local_step {
+            return bad(
+                "offset_coupling = true needs local_step = true (the local step fits the couplings): with local_step = false set offset_coupling = false",
+            );
+        }
         Ok(())
     }
 }
 
 /// Parameter layout: `[m_l, w_l, m (M), S packed lower by rows (diagonal as log), m_s (N), w_s (N),
-/// e (N), w_e (N)]` — the last two the per-state offsets `q(εᵢ) = N(eᵢ, e^{2 w_eᵢ})`.
+/// e (N), w_e (N), c (N, with offset coupling only)]` — `e, w_e` the per-state offsets
+/// `q(εᵢ) = N(eᵢ, e^{2 w_eᵢ})`, `c` their couplings to `fᵢ`.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct Layout {
     m: usize,
     n: usize,
+    coupled: bool,
 }
 
 impl Layout {
@@ -197,8 +212,13 @@ impl Layout {
         let a = self.e().end;
         a..a + self.n
     }
+    /// The couplings `cᵢ` (empty without offset coupling).
+    fn c(&self) -> std::ops::Range<usize> {
+        let a = self.w_e().end;
+        a..a + if self.coupled { self.n } else { 0 }
+    }
     fn len(&self) -> usize {
-        self.w_e().end
+        self.c().end
     }
     /// Number of global parameters (`m_l, w_l, m, S`): the per-state ones follow them.
     fn globals(&self) -> usize {
@@ -214,6 +234,9 @@ pub struct InducingElbo<'a> {
     quadrature: GaussHermite,
     jitter: f64,
     lay: Layout,
+    /// Each state's number of comparisons (ties not counted): the weights of the minibatch
+    /// estimate of the couplings' prior term.
+    degree: Vec<u32>,
 }
 
 /// Gradients of the minibatch likelihood: in `m`, in `S` (dense lower), and per state
@@ -222,6 +245,57 @@ type LikGrad = (Vec<f64>, Mat<f64>, Vec<OffsetGrad>);
 
 /// `(state, ∂/∂eᵢ, ∂/∂tᵢ²)` of one comparison's likelihood term.
 type OffsetGrad = (usize, f64, f64);
+
+/// The couplings of the offsets to `f` as the global step reads them: `cᵢ` and
+/// `κᵢ = ½ cᵢ² E[1/σ²ᵢ]` (the weight of `Vᵢ` in the couplings' prior term), per state.
+#[derive(Clone, Copy)]
+struct Coupled<'b> {
+    c: &'b [f64],
+    kappa: &'b [f64],
+}
+
+/// A comparison's moments under `q(v)`: the mean of `f_j − f_i`, its variance `d` and the
+/// endpoints' variances `vi`, `vj`.
+struct EndpointMoments {
+    mu: f64,
+    d: f64,
+    vi: f64,
+    vj: f64,
+}
+
+/// Mean and variance of `f_j − f_i` from column `c` of `Δa` and `Δb = SᵀΔa`, with the prior
+/// variance `prior_var` of `f_j − f_i`.
+fn column_moments(da: &Mat<f64>, db: &Mat<f64>, mean: &[f64], prior_var: f64, c: usize) -> (f64, f64) {
+    let (mut a2, mut b2, mut mu) = (0.0, 0.0, 0.0);
+    for r in 0..da.nrows() {
+        a2 += da[(r, c)] * da[(r, c)];
+        b2 += db[(r, c)] * db[(r, c)];
+        mu += da[(r, c)] * mean[r];
+    }
+    (mu, (prior_var - a2).max(0.0) + b2)
+}
+
+/// [`EndpointMoments`] of comparison `c` from the endpoints' columns `aᵢ` (column `c` of `a`)
+/// and `a_j` (column `b + c`) and `bm = Sᵀa`; the prior variance at a state is `k(0) = 1`.
+fn endpoint_moments(a: &Mat<f64>, bm: &Mat<f64>, mean: &[f64], prior_var: f64, c: usize, b: usize) -> EndpointMoments {
+    let (mut ai2, mut aj2, mut da2, mut bi2, mut bj2, mut db2, mut mu) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+    for r in 0..a.nrows() {
+        let (ai, aj, bi, bj) = (a[(r, c)], a[(r, b + c)], bm[(r, c)], bm[(r, b + c)]);
+        ai2 += ai * ai;
+        aj2 += aj * aj;
+        da2 += (aj - ai) * (aj - ai);
+        bi2 += bi * bi;
+        bj2 += bj * bj;
+        db2 += (bj - bi) * (bj - bi);
+        mu += (aj - ai) * mean[r];
+    }
+    EndpointMoments {
+        mu,
+        d: (prior_var - da2).max(0.0) + db2,
+        vi: (1.0 - ai2).max(0.0) + bi2,
+        vj: (1.0 - aj2).max(0.0) + bj2,
+    }
+}
 
 /// See [`InducingElbo::distances`].
 struct BatchDistances {
@@ -258,8 +332,20 @@ fn sq_dist(a: ndarray::ArrayView1<'_, f64>, b: ndarray::ArrayView1<'_, f64>) -> 
 impl<'a> InducingElbo<'a> {
     /// An ELBO with inducing inputs `z` (`M × d`).
     pub fn new(problem: &'a PtrProblem, priors: PtrPriors, z: Array2<f64>, nodes: usize, jitter: f64) -> Self {
-        let lay = Layout { m: z.nrows(), n: problem.n() };
-        Self { problem, priors, z, quadrature: GaussHermite::new(nodes), jitter, lay }
+        let lay = Layout { m: z.nrows(), n: problem.n(), coupled: false };
+        let mut degree = vec![0u32; problem.n()];
+        for pr in problem.pairs.iter().filter(|pr| pr.first != pr.second) {
+            degree[pr.first] += 1;
+            degree[pr.second] += 1;
+        }
+        Self { problem, priors, z, quadrature: GaussHermite::new(nodes), jitter, lay, degree }
+    }
+
+    /// With offset coupling ([`InducingConfig::offset_coupling`]): `N` more parameters, the
+    /// couplings `cᵢ`, after the offsets.
+    pub fn with_coupling(mut self, coupled: bool) -> Self {
+        self.lay.coupled = coupled;
+        self
     }
 
     /// Number of parameters.
@@ -363,9 +449,28 @@ impl<'a> InducingElbo<'a> {
         (chol.solve_lower(&da), prior_var)
     }
 
+    /// [`Self::differences`] for coupled offsets: the endpoints' columns side by side,
+    /// `[L_z⁻¹ k_z(x_i) | L_z⁻¹ k_z(x_j)]` (`M × 2B`), and the prior variance of `f_j − f_i`.
+    fn endpoint_columns(&self, ul: f64, chol: &Cholesky, dist: &BatchDistances) -> (Mat<f64>, Vec<f64>) {
+        let m = self.lay.m;
+        let b = dist.between.len();
+        let k = self.kernel(ul);
+        let (mut kj, mut ki, mut kij) = (vec![0.0; m * b], vec![0.0; m * b], vec![0.0; b]);
+        k.eval_many(&dist.to_second, &mut kj);
+        k.eval_many(&dist.to_first, &mut ki);
+        k.eval_many(&dist.between, &mut kij);
+        let cols = Mat::<f64>::from_fn(m, 2 * b, |r, c| if c < b { ki[c * m + r] } else { kj[(c - b) * m + r] });
+        let prior_var = kij.iter().map(|k| 2.0 - 2.0 * k).collect();
+        (chol.solve_lower(&cols), prior_var)
+    }
+
     /// The minibatch likelihood `(P/B) Σ E[log σ(sign·(r_j − r_i))]` at length scale `e^{ul}`,
     /// with `r = f + ε` and the offsets `q(εᵢ) = N(eᵢ, t2ᵢ)`; gradients in `m`, `S` (dense lower)
-    /// and the offsets when `grad`.
+    /// and the offsets when `grad`. With `coupling` the offsets are coupled to `f`
+    /// ([`Coupled`]): the variance of each comparison then needs each state's variance
+    /// `Vᵢ = Var_q(fᵢ)` besides that of `f_j − f_i`, and the value also holds the minibatch
+    /// estimate of the couplings' prior term (no offset gradients are returned then: the
+    /// local step fits the per-state parameters).
     #[allow(clippy::too_many_arguments)]
     fn likelihood(
         &self,
@@ -374,6 +479,7 @@ impl<'a> InducingElbo<'a> {
         s: &Mat<f64>,
         offset: &[f64],
         t2: &[f64],
+        coupling: Option<Coupled<'_>>,
         batch: &[usize],
         dist: &BatchDistances,
         grad: bool,
@@ -382,6 +488,9 @@ impl<'a> InducingElbo<'a> {
         let b = batch.len();
         if b == 0 {
             return Ok((0.0, grad.then(|| (vec![0.0; m], Mat::zeros(m, m), Vec::new()))));
+        }
+        if let Some(cp) = coupling {
+            return self.coupled_likelihood(ul, p, s, offset, t2, cp, batch, dist, grad);
         }
         let chol = self.kzz_chol(ul)?;
         let (da, prior_var) = self.differences(ul, &chol, dist);
@@ -401,31 +510,24 @@ impl<'a> InducingElbo<'a> {
                 value += scale * crate::quadrature::log_sigmoid(0.0);
                 continue;
             }
-            let (mut a2, mut b2, mut mu) = (0.0, 0.0, 0.0);
-            for r in 0..m {
-                a2 += da[(r, c)] * da[(r, c)];
-                b2 += db[(r, c)] * db[(r, c)];
-                mu += da[(r, c)] * mean[r];
-            }
+            let (mu, var) = column_moments(&da, &db, mean, prior_var[c], c);
             q_mean.push(pr.sign() * (mu + offset[pr.second] - offset[pr.first]));
-            q_var.push((prior_var[c] - a2).max(0.0) + b2 + t2[pr.first] + t2[pr.second]);
+            q_var.push(var + t2[pr.first] + t2[pr.second]);
             cols.push(c);
         }
         let k = q_mean.len();
         let (mut v, mut gm, mut gv) = (vec![0.0; k], vec![0.0; k], vec![0.0; k]);
         self.quadrature.expected_log_sigmoid_batch(&q_mean, &q_var, &mut v, &mut gm, &mut gv);
         value += scale * v.iter().sum::<f64>();
-        if grad {
-            for (j, &c) in cols.iter().enumerate() {
-                let pr = &self.problem.pairs[batch[c]];
-                gm_col[c] = scale * gm[j] * pr.sign();
-                gv_col[c] = scale * gv[j];
-                g_offset.push((pr.first, -gm_col[c], scale * gv[j]));
-                g_offset.push((pr.second, gm_col[c], scale * gv[j]));
-            }
-        }
         if !grad {
             return Ok((value, None));
+        }
+        for (j, &c) in cols.iter().enumerate() {
+            let pr = &self.problem.pairs[batch[c]];
+            gm_col[c] = scale * gm[j] * pr.sign();
+            gv_col[c] = scale * gv[j];
+            g_offset.push((pr.first, -gm_col[c], scale * gv[j]));
+            g_offset.push((pr.second, gm_col[c], scale * gv[j]));
         }
         let g_mean: Vec<f64> = (0..m).map(|r| (0..b).map(|c| da[(r, c)] * gm_col[c]).sum()).collect();
         // ∂‖SᵀΔa‖²/∂S = 2 Δa Δbᵀ, summed with weights gv.
@@ -434,9 +536,101 @@ impl<'a> InducingElbo<'a> {
         Ok((value, Some((g_mean, g_s, g_offset))))
     }
 
+    /// [`Self::likelihood`] with coupled offsets. Per comparison `(i, j)`, with `α = 1 + cᵢ`,
+    /// `β = 1 + c_j`, `D = Var(f_j − f_i)`:
+    /// `Var(r_j − r_i) = αβ (D − Vᵢ − V_j) + α² Vᵢ + β² V_j + tᵢ² + t_j²`. The couplings' prior
+    /// term `−Σᵢ κᵢ Vᵢ` (`κᵢ = ½ cᵢ² E[1/σ²ᵢ]`, the only per-state term that depends on the
+    /// global parameters) is estimated from the batch's endpoints, each weighted by
+    /// `P / (B · degreeᵢ)`: unbiased, since a comparison drawn uniformly has state `i` as an
+    /// endpoint with probability `degreeᵢ / P` (a state with no comparison has `cᵢ = 0`).
+    #[allow(clippy::too_many_arguments)]
+    fn coupled_likelihood(
+        &self,
+        ul: f64,
+        p: &[f64],
+        s: &Mat<f64>,
+        offset: &[f64],
+        t2: &[f64],
+        cp: Coupled<'_>,
+        batch: &[usize],
+        dist: &BatchDistances,
+        grad: bool,
+    ) -> Result<(f64, Option<LikGrad>)> {
+        let m = self.lay.m;
+        let b = batch.len();
+        let chol = self.kzz_chol(ul)?;
+        let (a, prior_var) = self.endpoint_columns(ul, &chol, dist);
+        let bm = s.transpose() * &a;
+        let mean = &p[self.lay.mean()];
+        let scale = self.problem.pairs.len() as f64 / b as f64;
+        let mut value = 0.0;
+        // Per comparison: the endpoints' variances and the coefficients of D, Vᵢ and V_j in
+        // the comparison's variance.
+        let (mut q_mean, mut q_var, mut cols) = (Vec::with_capacity(b), Vec::with_capacity(b), Vec::with_capacity(b));
+        let mut coef = Vec::with_capacity(b);
+        for (c, &q) in batch.iter().enumerate() {
+            let pr = &self.problem.pairs[q];
+            if pr.first == pr.second {
+                value += scale * crate::quadrature::log_sigmoid(0.0);
+                continue;
+            }
+            let mo = endpoint_moments(&a, &bm, mean, prior_var[c], c, b);
+            let (al, be) = (1.0 + cp.c[pr.first], 1.0 + cp.c[pr.second]);
+            q_mean.push(pr.sign() * (mo.mu + offset[pr.second] - offset[pr.first]));
+            q_var.push(
+                al * be * (mo.d - mo.vi - mo.vj) + al * al * mo.vi + be * be * mo.vj + t2[pr.first] + t2[pr.second],
+            );
+            // The couplings' prior term at the endpoints.
+            let (wi, wj) = (scale / f64::from(self.degree[pr.first]), scale / f64::from(self.degree[pr.second]));
+            value -= wi * cp.kappa[pr.first] * mo.vi + wj * cp.kappa[pr.second] * mo.vj;
+            coef.push((al * be, al * (al - be), be * (be - al), -wi * cp.kappa[pr.first], -wj * cp.kappa[pr.second]));
+            cols.push(c);
+        }
+        let k = q_mean.len();
+        let (mut v, mut gm, mut gv) = (vec![0.0; k], vec![0.0; k], vec![0.0; k]);
+        self.quadrature.expected_log_sigmoid_batch(&q_mean, &q_var, &mut v, &mut gm, &mut gv);
+        value += scale * v.iter().sum::<f64>();
+        if !grad {
+            return Ok((value, None));
+        }
+        // Gradients in the comparison's mean and in D, Vᵢ, V_j.
+        let (mut g_mu, mut g_d, mut g_vi, mut g_vj) = (vec![0.0; b], vec![0.0; b], vec![0.0; b], vec![0.0; b]);
+        for (j, &c) in cols.iter().enumerate() {
+            let pr = &self.problem.pairs[batch[c]];
+            let (cd, ci, cj, ki, kj) = coef[j];
+            let gw = scale * gv[j];
+            g_mu[c] = scale * gm[j] * pr.sign();
+            g_d[c] = gw * cd;
+            g_vi[c] = gw * ci + ki;
+            g_vj[c] = gw * cj + kj;
+        }
+        // μ = (a_j − a_i)ᵀ m; D holds ‖Sᵀ(a_j − a_i)‖², Vᵢ holds ‖Sᵀaᵢ‖²: their gradients in S
+        // are 2 Δa Δbᵀ and 2 aᵢ bᵢᵀ. With the endpoints side by side (columns c and B + c):
+        // 2 [aᵢ (g_D + g_Vᵢ) − a_j g_D | a_j (g_D + g_Vj) − aᵢ g_D] [bᵢ | b_j]ᵀ.
+        let g_mean: Vec<f64> = (0..m).map(|r| (0..b).map(|c| (a[(r, b + c)] - a[(r, c)]) * g_mu[c]).sum()).collect();
+        let weighted = Mat::from_fn(m, 2 * b, |r, col| {
+            let (c, first) = if col < b { (col, true) } else { (col - b, false) };
+            let (ai, aj) = (a[(r, c)], a[(r, b + c)]);
+            if first {
+                2.0 * (ai * (g_d[c] + g_vi[c]) - aj * g_d[c])
+            } else {
+                2.0 * (aj * (g_d[c] + g_vj[c]) - ai * g_d[c])
+            }
+        });
+        let g_s = &weighted * bm.transpose();
+        Ok((value, Some((g_mean, g_s, Vec::new()))))
+    }
+
     /// ELBO estimate and gradient at `p` for the draws `d`.
+    /// Not for a coupled layout (its per-state terms need every state's variance: the coupled
+    /// fit uses the local step and [`Self::expected_value`]).
     pub fn eval(&self, p: &[f64], d: &Draws) -> Result<(f64, Vec<f64>)> {
         let lay = self.lay;
+        if lay.coupled {
+            return Err(Error::InvalidConfig(
+                "the minibatch ELBO of every parameter does not take coupled offsets (use the local step)".into(),
+            ));
+        }
         let mut grad = vec![0.0; lay.len()];
         let m_s = &p[lay.m_s()];
         let w_s = &p[lay.w_s()];
@@ -445,7 +639,7 @@ impl<'a> InducingElbo<'a> {
         let offset = &p[lay.e()];
         let w_e = &p[lay.w_e()];
         let t2: Vec<f64> = w_e.iter().map(|w| (2.0 * w).exp()).collect();
-        let (mut value, g_offset) = self.eval_globals(p, offset, &t2, d, &mut grad)?;
+        let (mut value, g_offset) = self.eval_globals(p, offset, &t2, None, d, &mut grad)?;
         // Offsets: the likelihood's gradients in eᵢ and tᵢ² (= e^{2 w_eᵢ}), and per state
         // E_q[log N(εᵢ; 0, σ²ᵢ)] + H(q(εᵢ)) = −½ uᵢ − (eᵢ² + tᵢ²)/(2σ²ᵢ) + w_eᵢ + ½ (zero when
         // q(εᵢ) is the prior).
@@ -481,6 +675,7 @@ impl<'a> InducingElbo<'a> {
         p: &[f64],
         offset: &[f64],
         t2: &[f64],
+        coupling: Option<Coupled<'_>>,
         d: &Draws,
         grad: &mut [f64],
     ) -> Result<(f64, Vec<OffsetGrad>)> {
@@ -492,13 +687,13 @@ impl<'a> InducingElbo<'a> {
         }
         let s = self.s_matrix(p);
         let dist = self.distances(&d.batch);
-        let (lik, g) = self.likelihood(ul, p, &s, offset, t2, &d.batch, &dist, true)?;
+        let (lik, g) = self.likelihood(ul, p, &s, offset, t2, coupling, &d.batch, &dist, true)?;
         let mut value = lik;
         let Some((g_mean, g_s, g_offset)) = g else { unreachable!("gradients were requested") };
         // Length scale: central difference of the likelihood at the same draws.
         let h = 1e-4;
-        let up = self.likelihood(ul + h, p, &s, offset, t2, &d.batch, &dist, false)?.0;
-        let dn = self.likelihood(ul - h, p, &s, offset, t2, &d.batch, &dist, false)?.0;
+        let up = self.likelihood(ul + h, p, &s, offset, t2, coupling, &d.batch, &dist, false)?.0;
+        let dn = self.likelihood(ul - h, p, &s, offset, t2, coupling, &d.batch, &dist, false)?.0;
         let (lp, glp) = self.priors.lengthscale.log_density_of_log(ul);
         value += lp;
         let g_ul = (up - dn) / (2.0 * h) + glp;
@@ -533,7 +728,6 @@ impl<'a> InducingElbo<'a> {
     /// the likelihood needs besides the offsets. Computed in chunks of [`FULL_VALUE_CHUNK`]
     /// comparisons (memory `O(chunk · M)` besides the `2P` results).
     fn comparison_moments(&self, ul: f64, g: &[f64]) -> Result<(Vec<f64>, Vec<f64>)> {
-        let m = self.lay.m;
         let chol = self.kzz_chol(ul)?;
         let s = self.s_matrix(g);
         let mean = &g[self.lay.mean()];
@@ -547,31 +741,61 @@ impl<'a> InducingElbo<'a> {
                 if self.problem.pairs[q].first == self.problem.pairs[q].second {
                     continue;
                 }
-                let (mut a2, mut b2, mut mf) = (0.0, 0.0, 0.0);
-                for r in 0..m {
-                    a2 += da[(r, c)] * da[(r, c)];
-                    b2 += db[(r, c)] * db[(r, c)];
-                    mf += da[(r, c)] * mean[r];
-                }
-                mu[q] = mf;
-                var[q] = (prior_var[c] - a2).max(0.0) + b2;
+                (mu[q], var[q]) = column_moments(&da, &db, mean, prior_var[c], c);
             }
         }
         Ok((mu, var))
     }
 
+    /// Each state's variance `Vᵢ = Var_q(f(xᵢ)) = 1 − ‖aᵢ‖² + ‖Sᵀaᵢ‖²`, `aᵢ = L_z⁻¹ k_z(xᵢ)`,
+    /// at length scale `e^{ul}` and the global parameters `g`, in chunks of
+    /// [`FULL_VALUE_CHUNK`] states.
+    fn state_variances(&self, ul: f64, g: &[f64]) -> Result<Vec<f64>> {
+        let m = self.lay.m;
+        let chol = self.kzz_chol(ul)?;
+        let s = self.s_matrix(g);
+        let k = self.kernel(ul);
+        let x = &self.problem.x;
+        let mut out = Vec::with_capacity(self.lay.n);
+        for start in (0..self.lay.n).step_by(FULL_VALUE_CHUNK) {
+            let rows = FULL_VALUE_CHUNK.min(self.lay.n - start);
+            let mut d = Vec::with_capacity(m * rows);
+            for i in start..start + rows {
+                d.extend(self.z.rows().into_iter().map(|zr| sq_dist(zr, x.row(i)).sqrt()));
+            }
+            let mut kv = vec![0.0; d.len()];
+            k.eval_many(&d, &mut kv);
+            let a = chol.solve_lower(&Mat::<f64>::from_fn(m, rows, |r, c| kv[c * m + r]));
+            let bm = s.transpose() * &a;
+            for c in 0..rows {
+                let (mut a2, mut b2) = (0.0, 0.0);
+                for r in 0..m {
+                    a2 += a[(r, c)] * a[(r, c)];
+                    b2 += bm[(r, c)] * bm[(r, c)];
+                }
+                out.push((1.0 - a2).max(0.0) + b2);
+            }
+        }
+        Ok(out)
+    }
+
     /// The terms of the ELBO that hold the per-state parameters `x` (`4N` entries laid out as
-    /// `[m_s, w_s, e, w_e]`) given the comparisons' moments of `f` ([`Self::comparison_moments`]):
+    /// `[m_s, w_s, e, w_e]`, and the couplings `c` as a fifth block of `N` when the layout
+    /// is coupled) given the comparisons' moments of `f` ([`Self::comparison_moments`]) and,
+    /// when coupled, the states' variances `v` ([`Self::state_variances`]):
     /// `(likelihood over every comparison, per-state terms)`, with the gradient of their sum in
     /// `x` written to `grad` when given. The per-state terms are expectations under
     /// `q(log σ²ᵢ) = N(m_sᵢ, e^{2 w_sᵢ})` — in closed form for the offsets' prior
     /// (`E[1/σ²ᵢ] = e^{−m_sᵢ + s²ᵢ/2}`), by Gauss–Hermite quadrature for the noise's hyperprior —
-    /// where [`Self::eval`] takes one draw of each `log σ²ᵢ`.
-    fn local_terms(&self, mu: &[f64], var: &[f64], x: &[f64], grad: Option<&mut [f64]>) -> (f64, f64) {
+    /// where [`Self::eval`] takes one draw of each `log σ²ᵢ`. With coupling, the offset's prior
+    /// term holds `E[εᵢ²] = eᵢ² + tᵢ² + cᵢ² Vᵢ`.
+    fn local_terms(&self, mu: &[f64], var: &[f64], v: &[f64], x: &[f64], grad: Option<&mut [f64]>) -> (f64, f64) {
         let n = self.lay.n;
         let (m_s, rest) = x.split_at(n);
         let (w_s, rest) = rest.split_at(n);
-        let (e, w_e) = rest.split_at(n);
+        let (e, rest) = rest.split_at(n);
+        let (w_e, c) = rest.split_at(n);
+        let coupled = !c.is_empty();
         let t2: Vec<f64> = w_e.iter().map(|w| (2.0 * w).exp()).collect();
         let pairs = &self.problem.pairs;
         let mut lik = 0.0;
@@ -583,14 +807,21 @@ impl<'a> InducingElbo<'a> {
                 continue;
             }
             q_mean.push(pr.sign() * (mu[q] + e[pr.second] - e[pr.first]));
-            q_var.push(var[q] + t2[pr.first] + t2[pr.second]);
+            let f_var = if coupled {
+                let (al, be) = (1.0 + c[pr.first], 1.0 + c[pr.second]);
+                let (vi, vj) = (v[pr.first], v[pr.second]);
+                al * be * (var[q] - vi - vj) + al * al * vi + be * be * vj
+            } else {
+                var[q]
+            };
+            q_var.push(f_var + t2[pr.first] + t2[pr.second]);
             idx.push(q);
         }
         let k = q_mean.len();
-        let (mut v, mut gm, mut gv) = (vec![0.0; k], vec![0.0; k], vec![0.0; k]);
-        self.quadrature.expected_log_sigmoid_batch(&q_mean, &q_var, &mut v, &mut gm, &mut gv);
-        lik += v.iter().sum::<f64>();
-        let (mut g_e, mut g_t2) = (vec![0.0; n], vec![0.0; n]);
+        let (mut lv, mut gm, mut gv) = (vec![0.0; k], vec![0.0; k], vec![0.0; k]);
+        self.quadrature.expected_log_sigmoid_batch(&q_mean, &q_var, &mut lv, &mut gm, &mut gv);
+        lik += lv.iter().sum::<f64>();
+        let (mut g_e, mut g_t2, mut g_c) = (vec![0.0; n], vec![0.0; n], vec![0.0; if coupled { n } else { 0 }]);
         for (j, &q) in idx.iter().enumerate() {
             let pr = &pairs[q];
             let gmean = pr.sign() * gm[j];
@@ -598,6 +829,13 @@ impl<'a> InducingElbo<'a> {
             g_e[pr.first] -= gmean;
             g_t2[pr.first] += gv[j];
             g_t2[pr.second] += gv[j];
+            if coupled {
+                let (al, be) = (1.0 + c[pr.first], 1.0 + c[pr.second]);
+                let (vi, vj) = (v[pr.first], v[pr.second]);
+                let cross = var[q] - vi - vj;
+                g_c[pr.first] += gv[j] * (be * cross + 2.0 * al * vi);
+                g_c[pr.second] += gv[j] * (al * cross + 2.0 * be * vj);
+            }
         }
         // Gauss–Hermite in probabilists' form: E[h(u)] ≈ Σ ω_k h(m + √2 s x_k) / √π.
         let (nodes, weights) = (&self.quadrature.nodes, &self.quadrature.weights);
@@ -608,7 +846,8 @@ impl<'a> InducingElbo<'a> {
         for i in 0..n {
             let s = w_s[i].exp();
             let inv_sigma2 = (-m_s[i] + 0.5 * s * s).exp();
-            let second_moment = e[i] * e[i] + t2[i];
+            let coupled_var = if coupled { c[i] * c[i] * v[i] } else { 0.0 };
+            let second_moment = e[i] * e[i] + t2[i] + coupled_var;
             let (mut hp, mut hp_m, mut hp_s) = (0.0, 0.0, 0.0);
             for (x, w) in nodes.iter().zip(weights) {
                 let z = std::f64::consts::SQRT_2 * x;
@@ -624,9 +863,17 @@ impl<'a> InducingElbo<'a> {
                 g[n + i] = -0.5 * second_moment * inv_sigma2 * s * s + hp_s * s + 1.0;
                 g[2 * n + i] = g_e[i] - e[i] * inv_sigma2;
                 g[3 * n + i] = (g_t2[i] - 0.5 * inv_sigma2) * 2.0 * t2[i] + 1.0;
+                if coupled {
+                    g[4 * n + i] = g_c[i] - c[i] * v[i] * inv_sigma2;
+                }
             }
         }
         (lik, states)
+    }
+
+    /// The states' variances when the layout is coupled (empty otherwise).
+    fn variances_if_coupled(&self, ul: f64, g: &[f64]) -> Result<Vec<f64>> {
+        if self.lay.coupled { self.state_variances(ul, g) } else { Ok(Vec::new()) }
     }
 
     /// SVI's local step: maximises the ELBO over the per-state parameters `x` (updated in
@@ -634,14 +881,17 @@ impl<'a> InducingElbo<'a> {
     /// draw `eps_l` fixed, by L-BFGS on every comparison. Returns `(likelihood, per-state
     /// terms)` at the optimum. Each iteration is one Gauss–Hermite pass over the comparisons,
     /// `O(P)`; the moments of `f` are computed once, `O(P·M²)`.
-    fn local_step(&self, g: &[f64], eps_l: f64, x: &mut [f64]) -> Result<(f64, f64)> {
+    /// Also returns the states' variances `Vᵢ` it used (empty when not coupled).
+    fn local_step(&self, g: &[f64], eps_l: f64, x: &mut [f64]) -> Result<(f64, f64, Vec<f64>)> {
         let ul = g[Layout::M_L] + g[Layout::W_L].exp() * eps_l;
         let (mu, var) = self.comparison_moments(ul, g)?;
+        let v = self.variances_if_coupled(ul, g)?;
         crate::optim::lbfgs_maximise(x, LOCAL_STEP_ITERATIONS, LOCAL_STEP_HISTORY, LOCAL_STEP_TOLERANCE, |x, grad| {
-            let (lik, states) = self.local_terms(&mu, &var, x, Some(grad));
+            let (lik, states) = self.local_terms(&mu, &var, &v, x, Some(grad));
             Ok(lik + states)
         })?;
-        Ok(self.local_terms(&mu, &var, x, None))
+        let (lik, states) = self.local_terms(&mu, &var, &v, x, None);
+        Ok((lik, states, v))
     }
 
     /// The global parameters' own terms of the ELBO at length-scale draw `eps_l`: the length
@@ -649,7 +899,7 @@ impl<'a> InducingElbo<'a> {
     fn global_terms(&self, g: &[f64], eps_l: f64) -> Result<f64> {
         let none = Draws { eps_l, eps_s: Vec::new(), batch: Vec::new() };
         let mut grad = vec![0.0; self.lay.globals()];
-        Ok(self.eval_globals(g, &[], &[], &none, &mut grad)?.0)
+        Ok(self.eval_globals(g, &[], &[], None, &none, &mut grad)?.0)
     }
 
     /// The ELBO on every comparison at `p`, without gradients, at the length-scale draw
@@ -659,7 +909,8 @@ impl<'a> InducingElbo<'a> {
         let g = &p[..self.lay.globals()];
         let ul = g[Layout::M_L] + g[Layout::W_L].exp() * eps_l;
         let (mu, var) = self.comparison_moments(ul, g)?;
-        let (lik, states) = self.local_terms(&mu, &var, &p[self.lay.globals()..], None);
+        let v = self.variances_if_coupled(ul, g)?;
+        let (lik, states) = self.local_terms(&mu, &var, &v, &p[self.lay.globals()..], None);
         Ok(lik + states + self.global_terms(g, eps_l)?)
     }
 
@@ -799,40 +1050,62 @@ pub struct StateOffsets {
     pub mean: Array1<f64>,
     /// Offset standard deviations `tᵢ`.
     pub sd: Array1<f64>,
+    /// The offsets' couplings `cᵢ` to `fᵢ`, `q(εᵢ | fᵢ) = N(meanᵢ + cᵢ (fᵢ − E fᵢ), sdᵢ²)`
+    /// ([`InducingConfig::offset_coupling`]; empty without).
+    pub coupling: Array1<f64>,
 }
 
 impl StateOffsets {
     /// No offsets (states of dimension `d`).
     pub fn none(d: usize) -> Self {
-        Self { states: Array2::zeros((0, d)), mean: Array1::zeros(0), sd: Array1::zeros(0) }
+        Self { states: Array2::zeros((0, d)), mean: Array1::zeros(0), sd: Array1::zeros(0), coupling: Array1::zeros(0) }
     }
 }
 
-/// The per-state parameters `[m_s, w_s, e, w_e]` between two local steps, with what every
-/// minibatch step reads of them.
+/// The per-state parameters `[m_s, w_s, e, w_e]` (and `c` when coupled) between two local
+/// steps, with what every minibatch step reads of them.
 struct LocalState {
     x: Vec<f64>,
     n: usize,
     /// Offset variances `tᵢ² = e^{2 w_eᵢ}`.
     t2: Vec<f64>,
-    /// The per-state terms of the ELBO (constant between local steps).
+    /// `κᵢ = ½ cᵢ² E[1/σ²ᵢ]` (empty when not coupled).
+    kappa: Vec<f64>,
+    /// The per-state terms of the ELBO but the couplings' prior term `−Σ κᵢ Vᵢ` (constant
+    /// between local steps; the global step estimates that one, it depends on `q(v)`).
     states: f64,
 }
 
 impl LocalState {
     fn new(x: Vec<f64>, n: usize) -> Self {
-        let mut st = Self { x, n, t2: Vec::new(), states: 0.0 };
-        st.refresh(0.0);
+        let mut st = Self { x, n, t2: Vec::new(), kappa: Vec::new(), states: 0.0 };
+        st.refresh(0.0, &[]);
         st
     }
 
-    fn refresh(&mut self, states: f64) {
-        self.t2 = self.x[3 * self.n..].iter().map(|w| (2.0 * w).exp()).collect();
+    /// After a local step: `states` are its per-state terms, `v` the states' variances it used.
+    fn refresh(&mut self, states: f64, v: &[f64]) {
+        let n = self.n;
+        self.t2 = self.x[3 * n..4 * n].iter().map(|w| (2.0 * w).exp()).collect();
         self.states = states;
+        if self.x.len() > 4 * n {
+            self.kappa = (0..n)
+                .map(|i| {
+                    let s = self.x[n + i].exp();
+                    let c = self.x[4 * n + i];
+                    0.5 * c * c * (-self.x[i] + 0.5 * s * s).exp()
+                })
+                .collect();
+            self.states += self.kappa.iter().zip(v).map(|(k, v)| k * v).sum::<f64>();
+        }
     }
 
     fn offset(&self) -> &[f64] {
         &self.x[2 * self.n..3 * self.n]
+    }
+
+    fn coupling(&self) -> Option<Coupled<'_>> {
+        (self.x.len() > 4 * self.n).then(|| Coupled { c: &self.x[4 * self.n..], kappa: &self.kappa })
     }
 }
 
@@ -845,7 +1118,7 @@ pub fn fit_inducing(
     observer: &mut dyn Observer,
 ) -> Result<InducingPosterior> {
     let (z, p, run) = fit_parameters(problem, priors, config, rng, observer)?;
-    let lay = Layout { m: z.nrows(), n: problem.n() };
+    let lay = Layout { m: z.nrows(), n: problem.n(), coupled: config.offset_coupling };
     let scale = Array2::from_shape_fn((lay.m, lay.m), |(k, l)| match l.cmp(&k) {
         std::cmp::Ordering::Greater => 0.0,
         std::cmp::Ordering::Equal => p[lay.s(k, k)].exp(),
@@ -862,6 +1135,7 @@ pub fn fit_inducing(
             states: problem.x.clone(),
             mean: p[lay.e()].iter().copied().collect(),
             sd: p[lay.w_e()].iter().map(|w| w.exp()).collect(),
+            coupling: p[lay.c()].iter().copied().collect(),
         },
         elbo_trace: run.trace,
         full_elbo_trace: run.checks,
@@ -883,7 +1157,8 @@ fn fit_parameters(
         p.validate().map_err(Error::InvalidConfig)?;
     }
     let z = kmeans_inducing(problem.x.view(), config.points, config.kmeans_iterations, rng);
-    let elbo = InducingElbo::new(problem, *priors, z, config.quadrature_nodes, config.jitter);
+    let elbo = InducingElbo::new(problem, *priors, z, config.quadrature_nodes, config.jitter)
+        .with_coupling(config.offset_coupling);
     let batch = config.batch.min(problem.pairs.len().max(1));
     let schedule = Schedule {
         optimizer: OptimizerKind::Adam,
@@ -903,20 +1178,21 @@ fn fit_parameters(
         let mut start = LocalState::new(locals.to_vec(), lay.n);
         // The per-state terms at the start (they do not depend on f's moments).
         let zeros = vec![0.0; problem.pairs.len()];
-        start.refresh(elbo.local_terms(&zeros, &zeros, &start.x, None).1);
+        let no_var = vec![0.0; lay.n];
+        start.refresh(elbo.local_terms(&zeros, &zeros, &no_var, &start.x, None).1, &no_var);
         let locals = std::cell::RefCell::new(start);
         let eps_l: f64 = StandardNormal.sample(&mut *rng);
         let mut check = |g: &[f64]| -> Result<f64> {
             let mut st = locals.borrow_mut();
-            let (lik, states) = elbo.local_step(g, eps_l, &mut st.x)?;
-            st.refresh(states);
+            let (lik, states, v) = elbo.local_step(g, eps_l, &mut st.x)?;
+            st.refresh(states, &v);
             Ok(lik + states + elbo.global_terms(g, eps_l)?)
         };
         let run = stochastic_ascent(globals.to_vec(), &schedule, observer, Some(&mut check), |g| {
             let st = locals.borrow();
             let d = elbo.draw_globals(batch, rng);
             let mut grad = vec![0.0; g.len()];
-            let (value, _) = elbo.eval_globals(g, st.offset(), &st.t2, &d, &mut grad)?;
+            let (value, _) = elbo.eval_globals(g, st.offset(), &st.t2, st.coupling(), &d, &mut grad)?;
             Ok((value + st.states, grad))
         })?;
         if run.checks.is_empty() {
@@ -959,7 +1235,11 @@ impl InducingPredictor {
         let chol = kzz_cholesky(&post.z, k, jitter)?;
         let off = &post.offsets;
         let n = off.states.nrows();
-        if off.mean.len() != n || off.sd.len() != n || (n > 0 && off.states.ncols() != post.z.ncols()) {
+        if off.mean.len() != n
+            || off.sd.len() != n
+            || !(off.coupling.is_empty() || off.coupling.len() == n)
+            || (n > 0 && off.states.ncols() != post.z.ncols())
+        {
             return Err(Error::InvalidInput(format!(
                 "the offsets have {} states, {} means and {} sds of dimension {} (inducing inputs: {})",
                 n,
@@ -1061,19 +1341,27 @@ mod tests {
 
     #[test]
     fn local_terms_gradient_matches_finite_differences() {
+        for coupled in [false, true] {
+            local_terms_gradient_check(coupled);
+        }
+    }
+
+    fn local_terms_gradient_check(coupled: bool) {
         let prob = problem(15, 2, 1);
         let mut rng = rng_from_seed(2);
         let z = kmeans_inducing(prob.x.view(), 5, 3, &mut rng);
-        let elbo = InducingElbo::new(&prob, PtrPriors::default(), z, 13, 1e-6);
+        let elbo = InducingElbo::new(&prob, PtrPriors::default(), z, 13, 1e-6).with_coupling(coupled);
         let p: Vec<f64> = (0..elbo.len()).map(|i| ((i as f64) * 0.61).sin() * 0.4).collect();
         let (mu, var) = elbo.comparison_moments(0.2, &p[..elbo.lay.globals()]).unwrap();
+        let v = elbo.variances_if_coupled(0.2, &p[..elbo.lay.globals()]).unwrap();
+        assert_eq!(v.len(), if coupled { prob.n() } else { 0 });
         let x = local_block(&elbo, &p);
         let f = |x: &[f64]| {
-            let (a, b) = elbo.local_terms(&mu, &var, x, None);
+            let (a, b) = elbo.local_terms(&mu, &var, &v, x, None);
             a + b
         };
         let mut g = vec![0.0; x.len()];
-        elbo.local_terms(&mu, &var, &x, Some(&mut g));
+        elbo.local_terms(&mu, &var, &v, &x, Some(&mut g));
         let h = 1e-6;
         for i in 0..x.len() {
             let (mut up, mut dn) = (x.clone(), x.clone());
@@ -1097,7 +1385,7 @@ mod tests {
         let ul = p[Layout::M_L] + p[Layout::W_L].exp() * full.eps_l;
         let g = &p[..elbo.lay.globals()];
         let (mu, var) = elbo.comparison_moments(ul, g).unwrap();
-        let (lik, states) = elbo.local_terms(&mu, &var, &local_block(&elbo, &p), None);
+        let (lik, states) = elbo.local_terms(&mu, &var, &[], &local_block(&elbo, &p), None);
         let want = lik + states + elbo.global_terms(g, full.eps_l).unwrap();
         let draws = 20_000;
         let values: Vec<f64> = (0..draws)
@@ -1125,11 +1413,11 @@ mod tests {
         let (mu, var) = elbo.comparison_moments(ul, g).unwrap();
         let largest = |x: &[f64]| {
             let mut grad = vec![0.0; x.len()];
-            elbo.local_terms(&mu, &var, x, Some(&mut grad));
+            elbo.local_terms(&mu, &var, &[], x, Some(&mut grad));
             grad.iter().fold(0.0f64, |m, v| m.max(v.abs()))
         };
-        let (before, at_start) = (elbo.local_terms(&mu, &var, &x, None), largest(&x));
-        let (lik, states) = elbo.local_step(g, 0.3, &mut x).unwrap();
+        let (before, at_start) = (elbo.local_terms(&mu, &var, &[], &x, None), largest(&x));
+        let (lik, states, _) = elbo.local_step(g, 0.3, &mut x).unwrap();
         assert!(lik + states > before.0 + before.1 + 1.0, "{before:?} -> {:?}", (lik, states));
         // Stopped by the relative tolerance (1e-7 of the ELBO per iteration), not at 0 exactly.
         let worst = largest(&x);
@@ -1142,26 +1430,207 @@ mod tests {
     #[test]
     fn the_local_step_reaches_a_higher_elbo_than_minibatch_updates_of_the_per_state_terms() {
         let prob = problem(800, 2, 8);
-        let values: Vec<f64> = [true, false]
+        let values: Vec<f64> = [(true, false), (false, false)]
             .into_iter()
-            .map(|local_step| {
+            .map(|(local_step, offset_coupling)| {
                 let cfg = InducingConfig {
                     points: 12,
                     batch: 32,
                     max_iterations: 2000,
                     tolerance: 0.0,
                     local_step,
+                    offset_coupling,
                     ..InducingConfig::default()
                 };
                 let (z, p, _) =
                     fit_parameters(&prob, &PtrPriors::default(), &cfg, &mut rng_from_seed(9), &mut Silent).unwrap();
                 InducingElbo::new(&prob, PtrPriors::default(), z, cfg.quadrature_nodes, cfg.jitter)
+                    .with_coupling(offset_coupling)
                     .expected_value(&p, 0.0)
                     .unwrap()
             })
             .collect();
         // Measured: −1925.8 against −1945.0.
         assert!(values[0] > values[1] + 10.0, "ELBO with the local step {:.2}, without {:.2}", values[0], values[1]);
+    }
+
+    /// With inconsistent labels on states far apart for the kernel (12-d), each `fᵢ` is
+    /// nearly as free as `εᵢ` and the data pin their sum `rᵢ` more than either part; coupling
+    /// `εᵢ` to `fᵢ` lets the family hold that: at M = N the fit reaches a higher ELBO than with
+    /// independent offsets, same steps and seed. (In 2-d the neighbours pin `fᵢ` and the two
+    /// agree to 0.1 nats.)
+    #[test]
+    fn coupled_offsets_reach_a_higher_elbo_on_inconsistent_data() {
+        let mut rng = rng_from_seed(12);
+        let n = 80;
+        let x: Array2<f64> = Array2::from_shape_fn((n, 12), |_| rng.random_range(-1.5..1.5));
+        let pairs: Vec<(usize, usize, bool)> = (0..8 * n)
+            .map(|_| {
+                let (a, b) = (rng.random_range(0..n), rng.random_range(0..n));
+                let flip = rng.random::<f64>() < 0.25;
+                (a, b, (x[[b, 0]] > x[[a, 0]]) != flip)
+            })
+            .collect();
+        let prob = PtrProblem::without_distances(x.view(), &pairs).unwrap();
+        let values: Vec<f64> = [false, true]
+            .into_iter()
+            .map(|offset_coupling| {
+                let cfg = InducingConfig {
+                    points: n,
+                    batch: 128,
+                    max_iterations: 1500,
+                    tolerance: 0.0,
+                    offset_coupling,
+                    ..InducingConfig::default()
+                };
+                let (z, p, _) =
+                    fit_parameters(&prob, &PtrPriors::default(), &cfg, &mut rng_from_seed(3), &mut Silent).unwrap();
+                InducingElbo::new(&prob, PtrPriors::default(), z, cfg.quadrature_nodes, cfg.jitter)
+                    .with_coupling(offset_coupling)
+                    .expected_value(&p, 0.0)
+                    .unwrap()
+            })
+            .collect();
+        // Measured: −552.5 against −556.2.
+        assert!(
+            values[1] > values[0] + 1.0,
+            "ELBO with coupled offsets {:.3}, independent {:.3}",
+            values[1],
+            values[0]
+        );
+    }
+
+    /// A coupled problem: its ELBO, parameters `p` with non-zero couplings, and the per-state
+    /// block's `κᵢ` as the fit's [`LocalState`] computes them.
+    fn coupled_setup(prob: &PtrProblem, m: usize) -> (InducingElbo<'_>, Vec<f64>, Vec<f64>) {
+        let mut rng = rng_from_seed(4);
+        let z = kmeans_inducing(prob.x.view(), m, 3, &mut rng);
+        let elbo = InducingElbo::new(prob, PtrPriors::default(), z, 20, 1e-6).with_coupling(true);
+        let mut p: Vec<f64> = (0..elbo.len()).map(|i| ((i as f64) * 0.37).cos() * 0.5).collect();
+        for (k, i) in elbo.lay.c().enumerate() {
+            p[i] = -0.9 * ((k as f64) * 0.71).sin().abs();
+        }
+        let st = LocalState::new(p[elbo.lay.globals()..].to_vec(), prob.n());
+        (elbo, p, st.kappa)
+    }
+
+    /// The global step's coupled likelihood on every comparison at once is the local step's
+    /// likelihood (two codings of the same variances) minus the couplings' prior term
+    /// `Σ κᵢ Vᵢ`, exactly; on random minibatches it is that on average.
+    #[test]
+    fn coupled_minibatch_terms_are_unbiased_for_the_local_terms() {
+        let prob = problem(30, 2, 3);
+        let (elbo, p, kappa) = coupled_setup(&prob, 6);
+        let lay = elbo.lay;
+        let ul = 0.15;
+        let g = &p[..lay.globals()];
+        let (mu, var) = elbo.comparison_moments(ul, g).unwrap();
+        let v = elbo.state_variances(ul, g).unwrap();
+        let x = &p[lay.globals()..];
+        let (lik, _) = elbo.local_terms(&mu, &var, &v, x, None);
+        let want = lik - kappa.iter().zip(&v).map(|(k, v)| k * v).sum::<f64>();
+        let t2: Vec<f64> = p[lay.w_e()].iter().map(|w| (2.0 * w).exp()).collect();
+        let cp = Some(Coupled { c: &p[lay.c()], kappa: &kappa });
+        let s = elbo.s_matrix(&p);
+        let value = |batch: &[usize]| {
+            let dist = elbo.distances(batch);
+            elbo.likelihood(ul, &p, &s, &p[lay.e()], &t2, cp, batch, &dist, false).unwrap().0
+        };
+        let all: Vec<usize> = (0..prob.pairs.len()).collect();
+        let full = value(&all);
+        assert!((full - want).abs() < 1e-9 * want.abs(), "every comparison {full} vs local terms {want}");
+        let mut rng = rng_from_seed(5);
+        let draws = 4000;
+        let values: Vec<f64> =
+            (0..draws).map(|_| value(&(0..10).map(|_| rng.random_range(0..all.len())).collect::<Vec<_>>())).collect();
+        let mean = values.iter().sum::<f64>() / draws as f64;
+        let se = (values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (draws - 1) as f64 / draws as f64).sqrt();
+        assert!((mean - want).abs() < 4.0 * se, "minibatch mean {mean} ± {se} vs {want}");
+    }
+
+    /// The coupled likelihood is `E log σ(±(r_j − r_i))` for `v ~ q(v)`, `f | v` from the GP's
+    /// conditional (jointly over the states) and `εᵢ = eᵢ + cᵢ (fᵢ − E fᵢ) + tᵢ ξᵢ`: Monte Carlo.
+    #[test]
+    fn coupled_likelihood_is_the_expectation_over_f_and_the_coupled_offsets() {
+        let prob = problem(20, 2, 3);
+        let (elbo, p, _) = coupled_setup(&prob, 5);
+        let lay = elbo.lay;
+        let (n, m, ul) = (prob.n(), lay.m, 0.1);
+        let g = &p[..lay.globals()];
+        let (mu, var) = elbo.comparison_moments(ul, g).unwrap();
+        let v = elbo.state_variances(ul, g).unwrap();
+        let (want, _) = elbo.local_terms(&mu, &var, &v, &p[lay.globals()..], None);
+        let k = elbo.kernel(ul);
+        let chol = kzz_cholesky(&elbo.z, k, 1e-6).unwrap();
+        let kx = |a: usize, b: usize| k.eval(sq_dist(prob.x.row(a), prob.x.row(b)).sqrt());
+        let a = chol.solve_lower(&Mat::from_fn(m, n, |r, i| k.eval(sq_dist(elbo.z.row(r), prob.x.row(i)).sqrt())));
+        let resid = Mat::from_fn(n, n, |i, j| {
+            kx(i, j) - (0..m).map(|r| a[(r, i)] * a[(r, j)]).sum::<f64>() + if i == j { 1e-9 } else { 0.0 }
+        });
+        let rl = Cholesky::new(&resid, "residual").unwrap();
+        let s = elbo.s_matrix(&p);
+        let mean = &p[lay.mean()];
+        let (e, c) = (&p[lay.e()], &p[lay.c()]);
+        let t: Vec<f64> = p[lay.w_e()].iter().map(|w| w.exp()).collect();
+        let ef: Vec<f64> = (0..n).map(|i| (0..m).map(|r| a[(r, i)] * mean[r]).sum()).collect();
+        let mut rng = rng_from_seed(6);
+        let draws = 20_000;
+        let values: Vec<f64> = (0..draws)
+            .map(|_| {
+                let xi: Vec<f64> = (0..m).map(|_| StandardNormal.sample(&mut rng)).collect();
+                let u: Vec<f64> = (0..m).map(|r| mean[r] + (0..=r).map(|l| s[(r, l)] * xi[l]).sum::<f64>()).collect();
+                let eta: Vec<f64> = (0..n).map(|_| StandardNormal.sample(&mut rng)).collect();
+                let r: Vec<f64> = (0..n)
+                    .map(|i| {
+                        let f = (0..m).map(|q| a[(q, i)] * u[q]).sum::<f64>()
+                            + (0..=i).map(|j| rl.l()[(i, j)] * eta[j]).sum::<f64>();
+                        let zeta: f64 = StandardNormal.sample(&mut rng);
+                        f + e[i] + c[i] * (f - ef[i]) + t[i] * zeta
+                    })
+                    .collect();
+                prob.pairs
+                    .iter()
+                    .map(|pr| crate::quadrature::log_sigmoid(pr.sign() * (r[pr.second] - r[pr.first])))
+                    .sum::<f64>()
+            })
+            .collect();
+        let avg = values.iter().sum::<f64>() / draws as f64;
+        let se = (values.iter().map(|v| (v - avg).powi(2)).sum::<f64>() / (draws - 1) as f64 / draws as f64).sqrt();
+        assert!((avg - want).abs() < 4.0 * se, "Monte Carlo {avg} ± {se} vs {want}");
+    }
+
+    /// The global step's gradient with coupled offsets, against finite differences of its
+    /// value at the same draws.
+    #[test]
+    fn coupled_global_gradients_match_finite_differences() {
+        let prob = problem(12, 2, 1);
+        let (elbo, p, kappa) = coupled_setup(&prob, 5);
+        let lay = elbo.lay;
+        let t2: Vec<f64> = p[lay.w_e()].iter().map(|w| (2.0 * w).exp()).collect();
+        let cp = Some(Coupled { c: &p[lay.c()], kappa: &kappa });
+        let d = elbo.draw_globals(9, &mut rng_from_seed(3));
+        let value = |q: &[f64]| {
+            let mut g = vec![0.0; lay.globals()];
+            elbo.eval_globals(q, &p[lay.e()], &t2, cp, &d, &mut g).unwrap()
+        };
+        let mut g = vec![0.0; lay.globals()];
+        elbo.eval_globals(&p, &p[lay.e()], &t2, cp, &d, &mut g).unwrap();
+        let h = 1e-5;
+        for i in 0..lay.globals() {
+            let (mut up, mut dn) = (p.clone(), p.clone());
+            up[i] += h;
+            dn[i] -= h;
+            let fd = (value(&up).0 - value(&dn).0) / (2.0 * h);
+            assert!((fd - g[i]).abs() < 1e-4 * fd.abs().max(1.0), "param {i}: fd {fd} vs analytic {}", g[i]);
+        }
+    }
+
+    #[test]
+    fn offset_coupling_without_the_local_step_is_refused() {
+        let cfg = InducingConfig { local_step: false, ..InducingConfig::default() };
+        let err = cfg.validate().unwrap_err().to_string();
+        assert!(err.contains("offset_coupling = true needs local_step = true"), "{err}");
+        InducingConfig { offset_coupling: false, ..cfg }.validate().unwrap();
     }
 
     #[test]
