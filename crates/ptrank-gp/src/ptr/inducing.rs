@@ -438,20 +438,15 @@ impl<'a> InducingElbo<'a> {
     /// [`Kernel::eval_many`].
     fn differences(&self, ul: f64, chol: &Cholesky, dist: &BatchDistances) -> (Mat<f64>, Vec<f64>) {
         let m = self.lay.m;
-        let b = dist.between.len();
-        let k = self.kernel(ul);
-        let (mut kj, mut ki, mut kij) = (vec![0.0; m * b], vec![0.0; m * b], vec![0.0; b]);
-        k.eval_many(&dist.to_second, &mut kj);
-        k.eval_many(&dist.to_first, &mut ki);
-        k.eval_many(&dist.between, &mut kij);
-        let da = Mat::<f64>::from_fn(m, b, |r, c| kj[c * m + r] - ki[c * m + r]);
-        let prior_var = kij.iter().map(|k| 2.0 - 2.0 * k).collect();
+        let (ki, kj, prior_var) = self.kernel_columns(ul, dist);
+        let da = Mat::<f64>::from_fn(m, prior_var.len(), |r, c| kj[c * m + r] - ki[c * m + r]);
         (chol.solve_lower(&da), prior_var)
     }
 
-    /// [`Self::differences`] for coupled offsets: the endpoints' columns side by side,
-    /// `[L_z⁻¹ k_z(x_i) | L_z⁻¹ k_z(x_j)]` (`M × 2B`), and the prior variance of `f_j − f_i`.
-    fn endpoint_columns(&self, ul: f64, chol: &Cholesky, dist: &BatchDistances) -> (Mat<f64>, Vec<f64>) {
+    /// The kernel values of a batch's [`BatchDistances`] (vectorised [`Kernel::eval_many`]):
+    /// `k_z(x_i)` and `k_z(x_j)` column-major (`M` per comparison) and the prior variance of
+    /// `f_j − f_i`, `2 − 2 k(x_i, x_j)`.
+    fn kernel_columns(&self, ul: f64, dist: &BatchDistances) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
         let m = self.lay.m;
         let b = dist.between.len();
         let k = self.kernel(ul);
@@ -459,8 +454,16 @@ impl<'a> InducingElbo<'a> {
         k.eval_many(&dist.to_second, &mut kj);
         k.eval_many(&dist.to_first, &mut ki);
         k.eval_many(&dist.between, &mut kij);
+        (ki, kj, kij.iter().map(|k| 2.0 - 2.0 * k).collect())
+    }
+
+    /// [`Self::differences`] for coupled offsets: the endpoints' columns side by side,
+    /// `[L_z⁻¹ k_z(x_i) | L_z⁻¹ k_z(x_j)]` (`M × 2B`), and the prior variance of `f_j − f_i`.
+    fn endpoint_columns(&self, ul: f64, chol: &Cholesky, dist: &BatchDistances) -> (Mat<f64>, Vec<f64>) {
+        let m = self.lay.m;
+        let (ki, kj, prior_var) = self.kernel_columns(ul, dist);
+        let b = prior_var.len();
         let cols = Mat::<f64>::from_fn(m, 2 * b, |r, c| if c < b { ki[c * m + r] } else { kj[(c - b) * m + r] });
-        let prior_var = kij.iter().map(|k| 2.0 - 2.0 * k).collect();
         (chol.solve_lower(&cols), prior_var)
     }
 
