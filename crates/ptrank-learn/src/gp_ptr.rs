@@ -537,7 +537,7 @@ impl GpPtr {
     pub fn from_files(manifest: &Manifest, mut store: ArrayStore, dir: &Path) -> Result<Self> {
         let mpath = dir.join(crate::model_file::MANIFEST);
         let wpath = dir.join(crate::model_file::WEIGHTS);
-        let config: GpPtrConfig = serde_json::from_value(manifest.config.clone())
+        let mut config: GpPtrConfig = serde_json::from_value(manifest.config.clone())
             .map_err(|e| Error::format(&mpath, format!("invalid gp-ptr configuration ({e})")))?;
         let report: FitReport = serde_json::from_value(strip_encoder(&manifest.fit))
             .map_err(|e| Error::format(&mpath, format!("invalid fit summary ({e})")))?;
@@ -577,6 +577,12 @@ impl GpPtr {
             } else {
                 StateOffsets::none(dim)
             };
+            // A folder written before offset coupling existed has no couplings and no
+            // `offset_coupling` key (which reads as the default, true): record what it was fitted
+            // with.
+            if offsets.coupling.is_empty() {
+                config.inducing.offset_coupling = false;
+            }
             let posterior = InducingPosterior {
                 priors: config.priors,
                 z,

@@ -217,11 +217,16 @@ fn inducing_point_model_saves_and_loads_with_identical_predictions() {
     assert_eq!(offsets.states.nrows(), model.report().unique_states);
     assert!(offsets.mean.iter().any(|e| *e != 0.0), "the fit moved the offsets");
     assert_eq!(&back.inducing_posterior().unwrap().offsets, offsets);
-    for name in ["states", "offset_mean", "offset_sd"] {
+    assert!(model.config().inducing.offset_coupling && offsets.coupling.len() == offsets.states.nrows());
+    for name in ["states", "offset_mean", "offset_sd", "offset_coupling"] {
         assert!(store.remove(name).is_some(), "{name} is saved");
     }
+    // Older manifests have no `offset_coupling` key either.
+    let mut manifest = manifest;
+    manifest.config["inducing"].as_object_mut().unwrap().remove("offset_coupling").unwrap();
     let old = GpPtr::from_files(&manifest, store, dir.path()).unwrap();
     assert_eq!(old.inducing_posterior().unwrap().offsets.states.nrows(), 0);
+    assert!(!old.config().inducing.offset_coupling, "an uncoupled posterior records offset_coupling = false");
     assert_eq!(old.reward_moments(x.view()).unwrap(), model.reward_moments(x.view()).unwrap());
 }
 
