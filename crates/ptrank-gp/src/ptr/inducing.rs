@@ -1338,6 +1338,13 @@ mod tests {
     }
 
     /// The per-state parameters of a random point, in the local step's layout.
+    /// Mean of Monte Carlo `values` and its standard error.
+    fn mean_and_se(values: &[f64]) -> (f64, f64) {
+        let n = values.len() as f64;
+        let mean = values.iter().sum::<f64>() / n;
+        (mean, (values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0) / n).sqrt())
+    }
+
     fn local_block(elbo: &InducingElbo<'_>, p: &[f64]) -> Vec<f64> {
         p[elbo.lay.globals()..].to_vec()
     }
@@ -1398,8 +1405,7 @@ mod tests {
                 elbo.eval(&p, &d).unwrap().0
             })
             .collect();
-        let mean = values.iter().sum::<f64>() / draws as f64;
-        let se = (values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (draws - 1) as f64 / draws as f64).sqrt();
+        let (mean, se) = mean_and_se(&values);
         assert!((mean - want).abs() < 4.0 * se, "Monte Carlo {mean} ± {se} vs {want}");
     }
 
@@ -1546,8 +1552,7 @@ mod tests {
         let draws = 4000;
         let values: Vec<f64> =
             (0..draws).map(|_| value(&(0..10).map(|_| rng.random_range(0..all.len())).collect::<Vec<_>>())).collect();
-        let mean = values.iter().sum::<f64>() / draws as f64;
-        let se = (values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (draws - 1) as f64 / draws as f64).sqrt();
+        let (mean, se) = mean_and_se(&values);
         assert!((mean - want).abs() < 4.0 * se, "minibatch mean {mean} ± {se} vs {want}");
     }
 
@@ -1597,8 +1602,7 @@ mod tests {
                     .sum::<f64>()
             })
             .collect();
-        let avg = values.iter().sum::<f64>() / draws as f64;
-        let se = (values.iter().map(|v| (v - avg).powi(2)).sum::<f64>() / (draws - 1) as f64 / draws as f64).sqrt();
+        let (avg, se) = mean_and_se(&values);
         assert!((avg - want).abs() < 4.0 * se, "Monte Carlo {avg} ± {se} vs {want}");
     }
 
