@@ -117,11 +117,18 @@ pub struct InducingBenchArgs {
     /// (needs the local step; default: as `--local-step`).
     #[arg(long, action = clap::ArgAction::Set)]
     pub offset_coupling: Option<bool>,
+    /// `[inducing] method`: `stochastic` (minibatches) or `collapsed` (the dense family through
+    /// the inducing points, every comparison each step).
+    #[arg(long, default_value = "stochastic", value_parser = parse_inducing_method)]
+    pub method: ptrank_gp::ptr::InducingMethod,
+    /// `[inducing] learning_rate` (default: the config's).
+    #[arg(long)]
+    pub learning_rate: Option<f64>,
     /// Seed of data, comparisons and fit.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Output folder (timing.json, rewards.csv, full_elbo.csv: the full-data ELBO at every
-    /// convergence window).
+    /// convergence window, elbo_trace.csv: the estimate at every step).
     #[arg(long)]
     pub out: PathBuf,
 }
@@ -210,6 +217,14 @@ struct InducingTiming {
     dense_lengthscale: Option<f64>,
 }
 
+fn parse_inducing_method(s: &str) -> std::result::Result<ptrank_gp::ptr::InducingMethod, String> {
+    match s {
+        "stochastic" => Ok(ptrank_gp::ptr::InducingMethod::Stochastic),
+        "collapsed" => Ok(ptrank_gp::ptr::InducingMethod::Collapsed),
+        other => Err(format!("unknown method `{other}` (stochastic or collapsed)")),
+    }
+}
+
 fn run_inducing(args: &InducingBenchArgs) -> Result<()> {
     let mut rng = rng_from_seed(args.seed);
     let (demos, truth) = synthetic_latent(args.n, args.demos, args.dim, &mut rng)?;
@@ -217,9 +232,19 @@ fn run_inducing(args: &InducingBenchArgs) -> Result<()> {
     let comparisons = sampler.sample(&demos, &mut rng)?;
     let mut config = GpPtrConfig { inference: ptrank_learn::gp_ptr::Inference::Inducing, ..GpPtrConfig::default() };
     config.inducing.points = args.inducing;
-    config.inducing.batch = args.batch;
-    config.inducing.local_step = args.local_step;
-    config.inducing.offset_coupling = args.offset_coupling.unwrap_or(args.local_step);
+    config.inducing.method = args.method;
+    if args.method == ptrank_gp::ptr::InducingMethod::Stochastic {
+        config.inducing.batch = args.batch;
+        config.inducing.local_step = args.local_step;
+        config.inducing.offset_coupling = args.offset_coupling.unwrap_or(args.local_step);
+    } else if args.offset_coupling.is_some() || !args.local_step || args.batch != 256 {
+        bail!(
+            "--method collapsed uses every comparison and no offsets of its own: drop --batch, --local-step and --offset-coupling"
+        );
+    }
+    if let Some(lr) = args.learning_rate {
+        config.inducing.learning_rate = lr;
+    }
     if let Some(it) = args.max_iterations {
         config.inducing.max_iterations = it;
     }
@@ -252,8 +277,19 @@ fn run_inducing(args: &InducingBenchArgs) -> Result<()> {
         (None, None, None, None)
     };
     let r = model.report();
-    let comparable = r.full_elbo.unwrap_or(r.final_elbo)
-        + 0.5 * (r.unique_states + 1) as f64 * (1.0 + (2.0 * std::f64::consts::PI).ln());
+    // The stochastic fit's objective leaves out the hyperparameter entropies' constants; the
+    // collapsed one is in the dense fit's terms already (its mean of the last 100 estimates).
+    let comparable = match args.method {
+        ptrank_gp::ptr::InducingMethod::Stochastic => {
+            r.full_elbo.unwrap_or(r.final_elbo)
+                + 0.5 * (r.unique_states + 1) as f64 * (1.0 + (2.0 * std::f64::consts::PI).ln())
+        }
+        ptrank_gp::ptr::InducingMethod::Collapsed => r.final_elbo,
+    };
+    let mut trace = String::from("step,elbo\n");
+    for (i, v) in model.elbo_trace().iter().enumerate() {
+        trace.push_str(&format!("{},{v}\n", i + 1));
+    }
     let timing = InducingTiming {
         n_states: r.unique_states,
         dim: args.dim,
@@ -286,6 +322,7 @@ fn run_inducing(args: &InducingBenchArgs) -> Result<()> {
         checks.push_str(&format!("{step},{v}\n"));
     }
     write_text(&args.out.join("full_elbo.csv"), &checks)?;
+    write_text(&args.out.join("elbo_trace.csv"), &trace)?;
     write_text(&args.out.join("timing.json"), &serde_json::to_string_pretty(&timing)?)?;
     println!("{}", serde_json::to_string(&timing)?);
     Ok(())

@@ -10,8 +10,8 @@ use ptrank_core::{
     UncertainReward, rng_from_seed,
 };
 use ptrank_gp::ptr::{
-    AdviConfig, Family, InducingConfig, InducingPosterior, InducingPredictor, PtrPosterior, PtrPredictor, PtrPriors,
-    PtrProblem, RewardCov, StateOffsets, fit_inducing, fit_ptr,
+    AdviConfig, Family, InducingConfig, InducingMethod, InducingPosterior, InducingPredictor, PtrPosterior,
+    PtrPredictor, PtrPriors, PtrProblem, RewardCov, StateOffsets, fit_collapsed, fit_inducing, fit_ptr,
 };
 use rand::Rng;
 use serde::{Deserialize, Serialize};
@@ -271,7 +271,10 @@ impl GpPtrConfig {
         };
         let (predictor, report) = if inducing {
             let problem = PtrProblem::without_distances(states.view(), &rows)?;
-            let q = fit_inducing(&problem, &self.priors, &self.inducing, rng, observer)?;
+            let q = match self.inducing.method {
+                InducingMethod::Stochastic => fit_inducing(&problem, &self.priors, &self.inducing, rng, observer)?,
+                InducingMethod::Collapsed => fit_collapsed(&problem, &self.priors, &self.inducing, rng, observer)?,
+            };
             let full = q.full_elbo_trace.last().map(|c| c.1);
             let r = report(problem.n(), &q.elbo_trace, q.converged, q.log_lengthscale.0, Some(q.z.nrows()), full);
             (Predictor::Inducing(InducingPredictor::new(q, self.inducing.jitter)?), r)
@@ -424,7 +427,12 @@ fn fit_entry(text: Option<&str>, o: &Overrides, data: &FitData<'_>, seed: u64, r
     )];
     if let Some(m) = r.inducing_points {
         let full = r.full_elbo.map(|v| format!("; full-data ELBO {v:.3}")).unwrap_or_default();
-        summary.push(format!("inducing points: {m}, {} comparisons per step{full}", config.inducing.batch));
+        summary.push(match config.inducing.method {
+            InducingMethod::Stochastic => {
+                format!("inducing points: {m}, {} comparisons per step{full}", config.inducing.batch)
+            }
+            InducingMethod::Collapsed => format!("inducing points: {m}, collapsed (every comparison each step)"),
+        });
     }
     Ok(Fitted { config_toml: to_toml(&config)?, model: model.into(), summary, notes, stopped_early: false })
 }
@@ -580,7 +588,7 @@ impl GpPtr {
             // A folder written before offset coupling existed has no couplings and no
             // `offset_coupling` key (which reads as the default, true): record what it was fitted
             // with.
-            if offsets.coupling.is_empty() {
+            if offsets.coupling.is_empty() && config.inducing.method == InducingMethod::Stochastic {
                 config.inducing.offset_coupling = false;
             }
             let posterior = InducingPosterior {

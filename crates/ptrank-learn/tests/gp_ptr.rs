@@ -231,6 +231,63 @@ fn inducing_point_model_saves_and_loads_with_identical_predictions() {
 }
 
 #[test]
+fn collapsed_inducing_fit_ranks_saves_and_loads_and_refuses_the_stochastic_settings() {
+    use ptrank_gp::ptr::InducingMethod;
+    let demos = exploratory_demos(4, 3);
+    let mut cfg = GpPtrConfig { inference: ptrank_learn::gp_ptr::Inference::Inducing, ..GpPtrConfig::default() };
+    cfg.inducing.points = 16;
+    cfg.inducing.method = InducingMethod::Collapsed;
+    let model = cfg.fit(&demos, &mut rng_from_seed(2)).unwrap();
+    // Ranks the grid like the truth, as the dense fit does on the same demonstrations (0.67).
+    let dense = GpPtrConfig::default().fit(&demos, &mut rng_from_seed(2)).unwrap();
+    let (a, d) = (agreement(&model, &grid()), agreement(&dense, &grid()));
+    assert!(a > 0.6 && (a - d).abs() < 0.1, "rank agreement {a}, dense {d}");
+    let dir = tempfile::tempdir().unwrap();
+    SavedModel::from(model.clone()).save(dir.path(), Some(2)).unwrap();
+    let loaded = SavedModel::load(dir.path()).unwrap();
+    let x = demos.stacked_obs();
+    assert_eq!(model.reward_moments(x.view()).unwrap(), loaded.reward_moments(x.view()).unwrap());
+    let (manifest, store) = model.to_files(Some(2)).unwrap();
+    let back = GpPtr::from_files(&manifest, store, dir.path()).unwrap();
+    assert_eq!(back.config(), model.config(), "the folder records the collapsed method and its settings unchanged");
+    assert_eq!(
+        back.inducing_posterior(),
+        model
+            .inducing_posterior()
+            .map(|q| {
+                let mut q = q.clone();
+                q.full_elbo_trace.clear();
+                q
+            })
+            .as_ref()
+    );
+    // Settings only the stochastic fit reads are refused, not ignored.
+    for (name, bad) in [
+        (
+            "batch",
+            GpPtrConfig {
+                inducing: ptrank_gp::ptr::InducingConfig { batch: 64, ..cfg.inducing.clone() },
+                ..cfg.clone()
+            },
+        ),
+        (
+            "local_step",
+            GpPtrConfig {
+                inducing: ptrank_gp::ptr::InducingConfig {
+                    local_step: false,
+                    offset_coupling: false,
+                    ..cfg.inducing.clone()
+                },
+                ..cfg.clone()
+            },
+        ),
+    ] {
+        let err = bad.fit(&demos, &mut rng_from_seed(2)).unwrap_err().to_string();
+        assert!(err.contains(name) && err.contains("collapsed"), "{err}");
+    }
+}
+
+#[test]
 fn auto_picks_dense_by_memory_and_projected_time() {
     use ptrank_gp::ptr::AdviConfig;
     use ptrank_learn::gp_ptr::AutoRule;

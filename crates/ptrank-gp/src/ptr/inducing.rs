@@ -113,6 +113,23 @@ pub struct InducingConfig {
     /// there). Measured (docs/PERFORMANCE.md): at N = 2000 a fifth of the ELBO gap to the dense
     /// fit closed, at N = 10⁴ 115 nats higher, for 1.2–1.4× the time per step.
     pub offset_coupling: bool,
+    /// How the inducing-point posterior is fitted ([`InducingMethod`]).
+    pub method: InducingMethod,
+}
+
+/// How an inducing-point fit runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum InducingMethod {
+    /// Minibatches of comparisons, `q(v)` full rank over the inducing values and per-state
+    /// offsets (this module): a step costs `O(B·M² + M³)`, independent of `N`.
+    #[default]
+    Stochastic,
+    /// The dense fit's mean-field `q(r)` with the prior's covariance through the inducing
+    /// points ([`super::collapsed`]): every comparison each step, `O(N·M²)` a step, the bound
+    /// equal to the dense fit's at `M = N`. Uses neither `batch`, `local_step` nor
+    /// `offset_coupling`.
+    Collapsed,
 }
 
 impl Default for InducingConfig {
@@ -129,6 +146,7 @@ impl Default for InducingConfig {
             jitter: 1e-6,
             local_step: true,
             offset_coupling: true,
+            method: InducingMethod::Stochastic,
         }
     }
 }
@@ -163,6 +181,23 @@ impl InducingConfig {
         }
         if self.tolerance.is_nan() || self.tolerance < 0.0 || self.jitter.is_nan() || self.jitter <= 0.0 {
             return bad("tolerance must be non-negative and jitter positive");
+        }
+        if self.method == InducingMethod::Collapsed {
+            let d = Self::default();
+            let unused: Vec<&str> = [
+                ("batch", self.batch != d.batch),
+                ("local_step", self.local_step != d.local_step),
+                ("offset_coupling", self.offset_coupling != d.offset_coupling),
+            ]
+            .into_iter()
+            .filter_map(|(k, set)| set.then_some(k))
+            .collect();
+            if !unused.is_empty() {
+                return Err(Error::InvalidConfig(format!(
+                    "inducing-point GP-PTR: method = \"collapsed\" uses every comparison each step and no offsets of its own: remove {} (only method = \"stochastic\" reads them)",
+                    unused.join(", ")
+                )));
+            }
         }
         if self.offset_coupling && !self.local_step {
             return bad(
