@@ -53,7 +53,7 @@ use rand::Rng;
 
 use super::fit::{Schedule, initial_params, stochastic_ascent};
 use super::inducing::{InducingConfig, InducingPosterior, StateOffsets, kmeans_inducing};
-use super::model::{Family, MeanFieldLayout, PtrElbo, PtrPriors, PtrProblem};
+use super::model::{Family, MeanFieldLayout, PriorTerm, PtrElbo, PtrPriors, PtrProblem};
 use crate::kernel::Kernel;
 use crate::linalg::Cholesky;
 use crate::optim::OptimizerKind;
@@ -91,17 +91,6 @@ pub struct CollapsedElbo<'a> {
     self_pairs: usize,
     /// The hyperprior terms, shared with the dense fit.
     dense: PtrElbo<'a>,
-}
-
-/// One draw's terms and their gradients.
-struct DrawTerms {
-    value: f64,
-    d_mu: Vec<f64>,
-    d_s2: Vec<f64>,
-    d_ul: f64,
-    d_us: Vec<f64>,
-    /// ∂/∂L_Ψ (full `M × M`; only its lower triangle is a parameter).
-    d_lpsi: Mat<f64>,
 }
 
 /// `A = K_nz L_z⁻ᵀ` as `Aᵀ` (`M × N`) and its length-scale derivative.
@@ -169,8 +158,14 @@ fn identity_plus_gram(x: &Mat<f64>, what: &'static str) -> Result<Cholesky> {
     Cholesky::new(&b, what)
 }
 
-fn solve_upper_t(l: &Cholesky, x: &mut Mat<f64>) {
-    faer::linalg::triangular_solve::solve_upper_triangular_in_place(l.l().transpose(), x.as_mut(), faer::Par::Seq);
+/// For `Aᵀ` and `D = Σ⁻¹`: `L_B` of `B = I + Aᵀ D A`, `V = L_B⁻¹ Aᵀ D` (so `C⁻¹ = D − Vᵀ V`)
+/// and `H = L_B⁻ᵀ V = B⁻¹ Aᵀ D`.
+fn woodbury(at: &Mat<f64>, d: &[f64]) -> Result<(Cholesky, Mat<f64>, Mat<f64>)> {
+    let lb = identity_plus_gram(&scale_cols(at, |j| d[j].sqrt()), "the collapsed inducing matrix I + Aᵀ Σ⁻¹ A")?;
+    let v = lb.solve_lower(&scale_cols(at, |j| d[j]));
+    let mut h = v.clone();
+    faer::linalg::triangular_solve::solve_upper_triangular_in_place(lb.l().transpose(), h.as_mut(), faer::Par::Seq);
+    Ok((lb, v, h))
 }
 
 impl<'a> CollapsedElbo<'a> {
@@ -297,7 +292,16 @@ impl<'a> CollapsedElbo<'a> {
     /// `E_q[log N(r̃; 0, Q + Σ)]`, the `A Ψ Aᵀ` part of `q(r̃)`'s entropy (`½ log |J|`,
     /// `J = I + L_Ψᵀ Aᵀ S⁻¹ A L_Ψ`; the mean-field part `Σ log sᵢ` does not depend on the draw)
     /// and the likelihood with the residual, with their gradients.
-    fn draw_terms(&self, ul: f64, us: &[f64], mu: &[f64], s2: &[f64], lpsi: &Mat<f64>) -> Result<DrawTerms> {
+    /// Returns the terms in the dense prior term's shape and `∂/∂L_Ψ` (full `M × M`; only its
+    /// lower triangle is a parameter).
+    fn draw_terms(
+        &self,
+        ul: f64,
+        us: &[f64],
+        mu: &[f64],
+        s2: &[f64],
+        lpsi: &Mat<f64>,
+    ) -> Result<(PriorTerm, Mat<f64>)> {
         let n = self.problem.n();
         let m = self.z.nrows();
         if !ul.is_finite() || !us.iter().all(|u| u.is_finite()) {
@@ -309,11 +313,7 @@ impl<'a> CollapsedElbo<'a> {
         if !sigma2.iter().chain(&d).all(|v| v.is_finite() && *v > 0.0) {
             return Err(Error::Diverged("a noise draw is not finite".into()));
         }
-        // B = I + Aᵀ D A, V = L_B⁻¹ Aᵀ D (so C⁻¹ = D − Vᵀ V), H = L_B⁻ᵀ V = B⁻¹ Aᵀ D.
-        let lb = identity_plus_gram(&scale_cols(&at, |j| d[j].sqrt()), "the collapsed inducing matrix I + Aᵀ Σ⁻¹ A")?;
-        let v = lb.solve_lower(&scale_cols(&at, |j| d[j]));
-        let mut h = v.clone();
-        solve_upper_t(&lb, &mut h);
+        let (lb, v, h) = woodbury(&at, &d)?;
 
         // The mean-field part, as the dense prior term: a = C⁻¹ μ = D μ − Vᵀ (V μ).
         let mu_col = Mat::from_fn(n, 1, |i, _| mu[i]);
@@ -425,7 +425,7 @@ impl<'a> CollapsedElbo<'a> {
             }
         }
         d_lpsi += (&y * at.transpose()) * lpsi * 2.0;
-        Ok(DrawTerms { value, d_mu, d_s2, d_ul, d_us, d_lpsi })
+        Ok((PriorTerm { value, d_mu, d_s2, d_ul, d_us }, d_lpsi))
     }
 
     /// ELBO estimate and gradient at `params` ([`CollapsedElbo::len`] of them: the dense
@@ -445,45 +445,22 @@ impl<'a> CollapsedElbo<'a> {
         }
         let mut grad = vec![0.0; cl.len()];
         let mu = &params[lay.mu()];
-        let w_r = &params[lay.w_r()];
-        let s2: Vec<f64> = w_r.iter().map(|w| crate::fastmath::exp(2.0 * w)).collect();
         let lpsi = self.lpsi(params);
-        let (mut value, mut d_mu, mut d_s2) = (0.0, vec![0.0; n], vec![0.0; n]);
         let mut d_lpsi = Mat::<f64>::zeros(cl.m, cl.m);
         let inv = 1.0 / eps.len() as f64;
-        let (m_l, w_l) = (params[MeanFieldLayout::M_L], params[MeanFieldLayout::W_L]);
-        let m_s = &params[lay.m_s()];
-        let sd_s: Vec<f64> = params[lay.w_s()].iter().map(|w| crate::fastmath::exp(*w)).collect();
-        for e in eps {
-            let ul = m_l + w_l.exp() * e[0];
-            let us: Vec<f64> = (0..n).map(|i| m_s[i] + sd_s[i] * e[1 + i]).collect();
-            let t = self.draw_terms(ul, &us, mu, &s2, &lpsi)?;
-            let (hv, hl, hs) = self.dense.hyperprior(ul, &us);
-            value += inv * (t.value + hv);
-            for i in 0..n {
-                d_mu[i] += inv * t.d_mu[i];
-                d_s2[i] += inv * t.d_s2[i];
-            }
-            d_lpsi += &t.d_lpsi * inv;
-            let gul = t.d_ul + hl;
-            grad[MeanFieldLayout::M_L] += inv * gul;
-            grad[MeanFieldLayout::W_L] += inv * gul * e[0] * w_l.exp();
-            for i in 0..n {
-                let gus = t.d_us[i] + hs[i];
-                grad[lay.m_s().start + i] += inv * gus;
-                grad[lay.w_s().start + i] += inv * gus * e[1 + i] * sd_s[i];
-            }
-        }
-        // The rest of the entropy: the hyperparameters' and the mean-field part of q(r̃)'s.
-        let dim = 2 * n + 1;
-        value +=
-            w_l + params[lay.w_s()].iter().sum::<f64>() + w_r.iter().sum::<f64>() + 0.5 * dim as f64 * (1.0 + LN_2PI);
-        grad[MeanFieldLayout::W_L] += 1.0;
-        for i in 0..n {
-            grad[lay.w_s().start + i] += 1.0;
-            grad[lay.mu().start + i] = d_mu[i];
-            grad[lay.w_r().start + i] = d_s2[i] * 2.0 * s2[i] + 1.0;
-        }
+        // The mean-field part of q(r̃)'s entropy and the hyperparameters' are the dense fit's;
+        // the A Ψ Aᵀ part is in each draw's terms (it depends on l).
+        let value = self.dense.mean_field_with(
+            params,
+            eps,
+            &mut grad,
+            |_| (0.0, vec![0.0; n], vec![0.0; n]),
+            |ul, us, s2, _| {
+                let (t, d) = self.draw_terms(ul, us, mu, s2, &lpsi)?;
+                d_lpsi += &d * inv;
+                Ok(t)
+            },
+        )?;
         for i in 0..cl.m {
             for j in 0..=i {
                 grad[cl.psi(i, j)] = d_lpsi[(i, j)];
@@ -508,10 +485,7 @@ impl<'a> CollapsedElbo<'a> {
         let lpsi = self.lpsi(params);
         let at = self.projection(ul)?.at;
         let d: Vec<f64> = us.iter().map(|u| (-u).exp()).collect();
-        let lb = identity_plus_gram(&scale_cols(&at, |j| d[j].sqrt()), "the collapsed inducing matrix I + Aᵀ Σ⁻¹ A")?;
-        let v = lb.solve_lower(&scale_cols(&at, |j| d[j]));
-        let mut h = v.clone();
-        solve_upper_t(&lb, &mut h);
+        let (lb, v, h) = woodbury(&at, &d)?;
         let mean_v = &h * Mat::from_fn(n, 1, |i, _| mu[i]);
         let binv = lb.inverse();
         let hs = scale_cols(&h, |j| s2[j].sqrt());

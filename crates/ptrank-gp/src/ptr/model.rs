@@ -372,17 +372,39 @@ impl<'a> PtrElbo<'a> {
     /// exact gradient of the returned value.
     pub fn mean_field(&self, params: &[f64], eps: &[Vec<f64>]) -> Result<(f64, Vec<f64>)> {
         let n = self.problem.n();
+        let mu = &params[MeanFieldLayout { n }.mu()];
+        let mut grad = vec![0.0; MeanFieldLayout { n }.len()];
+        let value = self.mean_field_with(
+            params,
+            eps,
+            &mut grad,
+            |s2| self.expected_likelihood(mu, s2),
+            |ul, us, s2, e| self.prior_term(ul, us, mu, Some((s2, &e[n + 1..]))),
+        )?;
+        Ok((value, grad))
+    }
+
+    /// The mean-field ELBO around its per-draw terms, shared by the dense and the collapsed
+    /// fit: `start(s²)` gives the terms that do not depend on the hyperparameters (value and
+    /// gradients in `μ`, `s²`), `draw(ul, us, s², e)` those of one draw `e` of
+    /// `(log l, log σ²)`; this adds the hyperprior, chains the hyperparameter gradients to their
+    /// variational means and sds, averages over the draws and adds the mean-field entropy.
+    /// Writes the dense layout's gradient into `grad[..MeanFieldLayout::len()]` and returns
+    /// the value.
+    pub(crate) fn mean_field_with(
+        &self,
+        params: &[f64],
+        eps: &[Vec<f64>],
+        grad: &mut [f64],
+        start: impl FnOnce(&[f64]) -> (f64, Vec<f64>, Vec<f64>),
+        mut draw: impl FnMut(f64, &[f64], &[f64], &[f64]) -> Result<PriorTerm>,
+    ) -> Result<f64> {
+        let n = self.problem.n();
         let lay = MeanFieldLayout { n };
-        let mut grad = vec![0.0; lay.len()];
-        let mu = &params[lay.mu()];
         let w_r = &params[lay.w_r()];
         // The N-length exponentials by the vectorisable `fastmath::exp` (libm's are scalar calls).
         let s2: Vec<f64> = w_r.iter().map(|w| crate::fastmath::exp(2.0 * w)).collect();
-
-        let (lik, lik_mu, lik_s2) = self.expected_likelihood(mu, &s2);
-        let mut value = lik;
-        let mut d_mu = lik_mu;
-        let mut d_s2 = lik_s2;
+        let (mut value, mut d_mu, mut d_s2) = start(&s2);
 
         let inv = 1.0 / eps.len() as f64;
         let (m_l, w_l) = (params[MeanFieldLayout::M_L], params[MeanFieldLayout::W_L]);
@@ -391,7 +413,7 @@ impl<'a> PtrElbo<'a> {
         for e in eps {
             let ul = m_l + w_l.exp() * e[0];
             let us: Vec<f64> = (0..n).map(|i| m_s[i] + sd_s[i] * e[1 + i]).collect();
-            let pt = self.prior_term(ul, &us, mu, Some((&s2, &e[n + 1..])))?;
+            let pt = draw(ul, &us, &s2, e)?;
             let (hv, hl, hs) = self.hyperprior(ul, &us);
             value += inv * (pt.value + hv);
             for i in 0..n {
@@ -417,7 +439,7 @@ impl<'a> PtrElbo<'a> {
             grad[lay.mu().start + i] = d_mu[i];
             grad[lay.w_r().start + i] = d_s2[i] * 2.0 * s2[i] + 1.0;
         }
-        Ok((value, grad))
+        Ok(value)
     }
 
     /// Full-rank ELBO estimate and gradient for standard-normal draws `eps` (each of length
