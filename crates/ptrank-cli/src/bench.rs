@@ -121,6 +121,10 @@ pub struct InducingBenchArgs {
     /// the inducing points, every comparison each step).
     #[arg(long, default_value = "stochastic", value_parser = parse_inducing_method)]
     pub method: ptrank_gp::ptr::InducingMethod,
+    /// `[inducing] warm_start` (collapsed only): start `q(r̃)` at the Laplace approximation
+    /// (true, the default) or at the prior (false).
+    #[arg(long, action = clap::ArgAction::Set)]
+    pub warm_start: Option<bool>,
     /// `[inducing] learning_rate` (default: the config's).
     #[arg(long)]
     pub learning_rate: Option<f64>,
@@ -237,6 +241,9 @@ fn run_inducing(args: &InducingBenchArgs) -> Result<()> {
         config.inducing.batch = args.batch;
         config.inducing.local_step = args.local_step;
         config.inducing.offset_coupling = args.offset_coupling.unwrap_or(args.local_step);
+        if args.warm_start.is_some() {
+            bail!("--warm-start applies to --method collapsed only (the stochastic fit starts at the prior)");
+        }
     } else if args.offset_coupling.is_some() || !args.local_step || args.batch != 256 {
         bail!(
             "--method collapsed uses every comparison and no offsets of its own: drop --batch, --local-step and --offset-coupling"
@@ -244,6 +251,9 @@ fn run_inducing(args: &InducingBenchArgs) -> Result<()> {
     }
     if let Some(lr) = args.learning_rate {
         config.inducing.learning_rate = lr;
+    }
+    if let Some(w) = args.warm_start {
+        config.inducing.warm_start = w;
     }
     if let Some(it) = args.max_iterations {
         config.inducing.max_iterations = it;

@@ -591,6 +591,11 @@ impl GpPtr {
             if offsets.coupling.is_empty() && config.inducing.method == InducingMethod::Stochastic {
                 config.inducing.offset_coupling = false;
             }
+            // A collapsed fit written before its warm start existed started cold.
+            let warm_key = manifest.config.get("inducing").and_then(|i| i.get("warm_start"));
+            if warm_key.is_none() && config.inducing.method == InducingMethod::Collapsed {
+                config.inducing.warm_start = false;
+            }
             let posterior = InducingPosterior {
                 priors: config.priors,
                 z,

@@ -248,8 +248,15 @@ fn collapsed_inducing_fit_ranks_saves_and_loads_and_refuses_the_stochastic_setti
     let x = demos.stacked_obs();
     assert_eq!(model.reward_moments(x.view()).unwrap(), loaded.reward_moments(x.view()).unwrap());
     let (manifest, store) = model.to_files(Some(2)).unwrap();
-    let back = GpPtr::from_files(&manifest, store, dir.path()).unwrap();
+    let back = GpPtr::from_files(&manifest, store.clone(), dir.path()).unwrap();
     assert_eq!(back.config(), model.config(), "the folder records the collapsed method and its settings unchanged");
+    assert!(back.config().inducing.warm_start);
+    // A folder written before the warm start existed records the cold start it was fitted with.
+    let mut old = manifest.clone();
+    old.config["inducing"].as_object_mut().unwrap().remove("warm_start").unwrap();
+    let old = GpPtr::from_files(&old, store, dir.path()).unwrap();
+    assert!(!old.config().inducing.warm_start);
+    assert_eq!(old.reward_moments(x.view()).unwrap(), model.reward_moments(x.view()).unwrap());
     assert_eq!(
         back.inducing_posterior(),
         model

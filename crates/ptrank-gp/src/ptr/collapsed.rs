@@ -536,6 +536,196 @@ impl<'a> CollapsedElbo<'a> {
     }
 }
 
+/// Most Newton steps of the warm start (the dense fit's bound; 6–9 are taken here).
+const MAX_NEWTON_STEPS: usize = 30;
+
+/// Most conjugate-gradient iterations per solve with `E = Σ⁻¹ + W`, and the relative residual
+/// they stop at (`E` is well conditioned: `Σ⁻¹` plus a graph Laplacian of weights ≤ ¼).
+const CG_MAX_ITERATIONS: usize = 1000;
+const CG_TOLERANCE: f64 = 1e-11;
+
+impl CollapsedElbo<'_> {
+    /// `X E = B` for each of the `k` rows of `B` (`k × N`, state `i`'s `k` entries contiguous at
+    /// `i·k`), `E = diag(d) + W` with `W` the comparisons' graph Laplacian of weights `w`, by
+    /// Jacobi-preconditioned conjugate gradients, one system per row.
+    fn solve_e(&self, d: &[f64], w: &[f64], b: &[f64], k: usize) -> Vec<f64> {
+        let n = d.len();
+        let mut diag = d.to_vec();
+        for (&(i, j, _), &wc) in self.pairs.iter().zip(w) {
+            diag[i] += wc;
+            diag[j] += wc;
+        }
+        let apply = |p: &[f64], out: &mut [f64]| {
+            for i in 0..n {
+                for r in 0..k {
+                    out[i * k + r] = d[i] * p[i * k + r];
+                }
+            }
+            for (&(i, j, _), &wc) in self.pairs.iter().zip(w) {
+                for r in 0..k {
+                    let delta = wc * (p[j * k + r] - p[i * k + r]);
+                    out[j * k + r] += delta;
+                    out[i * k + r] -= delta;
+                }
+            }
+        };
+        let dots = |a: &[f64], b: &[f64]| {
+            let mut s = vec![0.0; k];
+            for (ca, cb) in a.chunks_exact(k).zip(b.chunks_exact(k)) {
+                for r in 0..k {
+                    s[r] += ca[r] * cb[r];
+                }
+            }
+            s
+        };
+        let precondition = |r: &[f64], z: &mut [f64]| {
+            for i in 0..n {
+                for c in 0..k {
+                    z[i * k + c] = r[i * k + c] / diag[i];
+                }
+            }
+        };
+        let stop: Vec<f64> = dots(b, b).into_iter().map(|s| s * CG_TOLERANCE * CG_TOLERANCE).collect();
+        let mut x = vec![0.0; n * k];
+        let mut r = b.to_vec();
+        let mut z = vec![0.0; n * k];
+        precondition(&r, &mut z);
+        let mut p = z.clone();
+        let mut q = vec![0.0; n * k];
+        let mut rz = dots(&r, &z);
+        for _ in 0..CG_MAX_ITERATIONS {
+            apply(&p, &mut q);
+            let pq = dots(&p, &q);
+            let alpha: Vec<f64> = (0..k).map(|c| if pq[c] > 0.0 { rz[c] / pq[c] } else { 0.0 }).collect();
+            for i in 0..n {
+                for c in 0..k {
+                    x[i * k + c] += alpha[c] * p[i * k + c];
+                    r[i * k + c] -= alpha[c] * q[i * k + c];
+                }
+            }
+            if dots(&r, &r).iter().zip(&stop).all(|(rr, s)| rr <= s) {
+                break;
+            }
+            precondition(&r, &mut z);
+            let next = dots(&r, &z);
+            for i in 0..n {
+                for c in 0..k {
+                    let beta = if rz[c] > 0.0 { next[c] / rz[c] } else { 0.0 };
+                    p[i * k + c] = z[i * k + c] + beta * p[i * k + c];
+                }
+            }
+            rz = next;
+        }
+        x
+    }
+
+    /// The Laplace approximation of `q(r̃)` under the prior `N(0, Q + Σ)` at log length scale
+    /// `ul` and log noise variances `us`, as the dense fit's warm start: the MAP of
+    /// `log N(r̃; 0, C) + Σ log σ(±(r̃_j − r̃_i))` by Newton's method and the diagonal of the
+    /// precision `Λ = C⁻¹ + W` there, or `None` when Newton's method does not end finite.
+    /// Nothing `N × N`: with `C⁻¹ = D − Vᵀ V` (Woodbury, as in the ELBO) and `E = D + W`
+    /// (sparse), `Λ⁻¹ = E⁻¹ + E⁻¹ Vᵀ (I − V E⁻¹ Vᵀ)⁻¹ V E⁻¹`, the `E`-solves by conjugate
+    /// gradients: a Newton step costs `O(N·M² + iterations · P·M)`.
+    fn laplace(&self, ul: f64, us: &[f64]) -> Result<Option<(Vec<f64>, Vec<f64>)>> {
+        use crate::quadrature::sigmoid;
+        let n = self.problem.n();
+        let m = self.z.nrows();
+        let at = self.projection(ul)?.at;
+        let d: Vec<f64> = us.iter().map(|u| (-u).exp()).collect();
+        let (_, v, _) = woodbury(&at, &d)?;
+        let vn = col_norms2(&v);
+        // V as M × N with state i's column contiguous (the layout of `solve_e`).
+        let mut v_rows = vec![0.0; m * n];
+        for i in 0..n {
+            v_rows[i * m..(i + 1) * m].copy_from_slice(&v.col_as_slice(i)[..m]);
+        }
+        let cinv = |r: &[f64]| -> Vec<f64> {
+            let vr = &v * Mat::from_fn(n, 1, |i, _| r[i]);
+            let back = v.transpose() * vr;
+            (0..n).map(|i| d[i] * r[i] - back[(i, 0)]).collect()
+        };
+        let objective = |r: &[f64]| -> f64 {
+            let quad: f64 = r.iter().zip(cinv(r)).map(|(a, b)| a * b).sum();
+            let lik: f64 = self.pairs.iter().map(|&(i, j, s)| crate::quadrature::log_sigmoid(s * (r[j] - r[i]))).sum();
+            lik - 0.5 * quad
+        };
+        let weights = |r: &[f64]| -> Vec<f64> {
+            self.pairs
+                .iter()
+                .map(|&(i, j, s)| {
+                    let x = s * (r[j] - r[i]);
+                    sigmoid(x) * sigmoid(-x)
+                })
+                .collect()
+        };
+        let mut r = vec![0.0; n];
+        let mut value = objective(&r);
+        for _ in 0..MAX_NEWTON_STEPS {
+            // The Newton point solves Λ r' = W r + ∇ log-likelihood.
+            let w = weights(&r);
+            let mut b = vec![0.0; n];
+            for (&(i, j, s), &wc) in self.pairs.iter().zip(&w) {
+                let g = s * sigmoid(-s * (r[j] - r[i])) + wc * (r[j] - r[i]);
+                b[j] += g;
+                b[i] -= g;
+            }
+            let x = self.solve_e(&d, &w, &v_rows, m);
+            let y = self.solve_e(&d, &w, &b, 1);
+            // K = I − V E⁻¹ Vᵀ (M × M), r' = y + X K⁻¹ V y with X = E⁻¹ Vᵀ.
+            let xm = Mat::from_fn(m, n, |k, i| x[i * m + k]);
+            let kmat = Mat::<f64>::identity(m, m) - &v * xm.transpose();
+            let kmat = Mat::from_fn(m, m, |a, c| 0.5 * (kmat[(a, c)] + kmat[(c, a)]));
+            let vy = &v * Mat::from_fn(n, 1, |i, _| y[i]);
+            let t = Cholesky::new(&kmat, "the warm start's I − V E⁻¹ Vᵀ")?.solve_mat(&vy);
+            let corr = xm.transpose() * t;
+            let newton: Vec<f64> = (0..n).map(|i| y[i] + corr[(i, 0)]).collect();
+            let mut step = 1.0;
+            let (mut next, mut next_value);
+            loop {
+                next = r.iter().zip(&newton).map(|(r, t)| r + step * (t - r)).collect::<Vec<_>>();
+                next_value = objective(&next);
+                if next_value >= value - 1e-12 * value.abs() || step < 1e-3 {
+                    break;
+                }
+                step *= 0.5;
+            }
+            let moved = r.iter().zip(&next).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+            r = next;
+            value = next_value;
+            if moved < 1e-6 {
+                break;
+            }
+        }
+        if !r.iter().all(|x| x.is_finite()) {
+            return Ok(None);
+        }
+        let w = weights(&r);
+        let mut precision: Vec<f64> = (0..n).map(|i| d[i] - vn[i]).collect();
+        for (&(i, j, _), &wc) in self.pairs.iter().zip(&w) {
+            precision[i] += wc;
+            precision[j] += wc;
+        }
+        Ok(Some((r, precision)))
+    }
+
+    /// Starts `q(r̃)` at the Laplace approximation under the starting hyperparameters
+    /// ([`CollapsedElbo::laplace`]): `μ` at the MAP, `s²ᵢ = 1/Λᵢᵢ` (the best diagonal fit, as
+    /// the dense fit's start). `L_Ψ` stays as it starts. Leaves `params` as they are if Newton's
+    /// method does not end finite.
+    pub fn warm_start(&self, params: &mut [f64]) -> Result<()> {
+        let lay = self.layout().dense();
+        let us = params[lay.m_s()].to_vec();
+        let Some((r, precision)) = self.laplace(params[MeanFieldLayout::M_L], &us)? else {
+            return Ok(());
+        };
+        params[lay.mu()].copy_from_slice(&r);
+        for (w, p) in params[lay.w_r()].iter_mut().zip(&precision) {
+            *w = -0.5 * p.max(f64::MIN_POSITIVE).ln();
+        }
+        Ok(())
+    }
+}
+
 /// Fits collapsed inducing-point GP-PTR ([`super::inducing::InducingMethod::Collapsed`]):
 /// inducing inputs by k-means as the stochastic fit's, the dense fit's start, estimator,
 /// optimiser and stopping rule on every comparison. Returns the inducing-point posterior the
@@ -579,7 +769,11 @@ pub fn fit_collapsed(
     // (N = 2000, M = 256: docs/PERFORMANCE.md).
     let fixed = elbo.draw_eps(CHECK_DRAWS, rng);
     let mut check = |p: &[f64]| elbo.mean_field(p, &fixed).map(|(v, _)| v);
-    let run = stochastic_ascent(elbo.initial(priors), &schedule, observer, Some(&mut check), |params| {
+    let mut start = elbo.initial(priors);
+    if config.warm_start {
+        elbo.warm_start(&mut start)?;
+    }
+    let run = stochastic_ascent(start, &schedule, observer, Some(&mut check), |params| {
         let eps = elbo.draw_eps(1, rng);
         elbo.mean_field(params, &eps)
     })?;
@@ -685,6 +879,38 @@ mod tests {
     }
 
     #[test]
+    fn warm_start_is_the_dense_laplace_start_at_m_equal_n_and_raises_the_starting_bound() {
+        // At M = N with the inducing inputs at the states Q = K: the MAP and the precision's
+        // diagonal are the dense warm start's (its N × N Newton steps), up to the jitter.
+        let (x, pairs) = states(12, 2, 21);
+        let dense_problem = PtrProblem::new(x.view(), &pairs).unwrap();
+        let problem = PtrProblem::without_distances(x.view(), &pairs).unwrap();
+        let priors = PtrPriors::default();
+        let elbo = CollapsedElbo::new(&problem, priors, problem.x.clone(), 20, 1e-11);
+        let mut dense = initial_params(Family::MeanField, problem.n(), &priors);
+        super::super::fit::warm_start(&dense_problem, &priors, Family::MeanField, &mut dense).unwrap();
+        let mut warm = elbo.initial(&priors);
+        elbo.warm_start(&mut warm).unwrap();
+        let lay = MeanFieldLayout { n: problem.n() };
+        assert!(dense[lay.mu()].iter().any(|m| m.abs() > 0.1), "the dense start moved the means");
+        for (i, (a, b)) in dense.iter().zip(&warm[..lay.len()]).enumerate() {
+            assert!((a - b).abs() < 1e-6 * (1.0 + a.abs()), "parameter {i}: dense {a} vs collapsed {b}");
+        }
+        // M < N: the start's bound, at fixed draws of the hyperparameters, is well above the
+        // cold start's.
+        let (x, pairs) = states(80, 3, 22);
+        let problem = PtrProblem::without_distances(x.view(), &pairs).unwrap();
+        let z = kmeans_inducing(problem.x.view(), 16, 5, &mut rng_from_seed(23));
+        let elbo = CollapsedElbo::new(&problem, priors, z, 20, 1e-6);
+        let eps = elbo.draw_eps(4, &mut rng_from_seed(24));
+        let cold = elbo.initial(&priors);
+        let mut warm = cold.clone();
+        elbo.warm_start(&mut warm).unwrap();
+        let (vc, vw) = (elbo.mean_field(&cold, &eps).unwrap().0, elbo.mean_field(&warm, &eps).unwrap().0);
+        assert!(vw > vc + 10.0, "warm start {vw} vs cold {vc}");
+    }
+
+    #[test]
     fn fewer_inducing_points_lower_the_bound_and_the_residual_is_what_they_cost() {
         // At fixed parameters the bound can only fall as M drops (the residual held at its
         // prior), and it is the dense one at M = N.
@@ -732,5 +958,9 @@ mod tests {
         let bad = InducingConfig { batch: 64, ..config.clone() };
         let err = fit_collapsed(&problem, &PtrPriors::default(), &bad, &mut rng_from_seed(1), &mut Silent).unwrap_err();
         assert!(err.to_string().contains("remove batch"), "{err}");
+        let cold =
+            InducingConfig { method: super::super::inducing::InducingMethod::Stochastic, warm_start: false, ..config };
+        let err = cold.validate().unwrap_err();
+        assert!(err.to_string().contains("warm_start = false"), "{err}");
     }
 }

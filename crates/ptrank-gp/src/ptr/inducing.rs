@@ -115,6 +115,11 @@ pub struct InducingConfig {
     pub offset_coupling: bool,
     /// How the inducing-point posterior is fitted ([`InducingMethod`]).
     pub method: InducingMethod,
+    /// Start the collapsed fit's `q(r̃)` at the Laplace approximation under the starting
+    /// hyperparameters, as the dense fit's `[advi] warm_start` (read by `method = "collapsed"`
+    /// only; the stochastic fit starts at the prior, and `false` with it is an error). Measured
+    /// (docs/PERFORMANCE.md): N = 2000, M = 256, 2.6× fewer steps to a higher ELBO.
+    pub warm_start: bool,
 }
 
 /// How an inducing-point fit runs.
@@ -147,6 +152,7 @@ impl Default for InducingConfig {
             local_step: true,
             offset_coupling: true,
             method: InducingMethod::Stochastic,
+            warm_start: true,
         }
     }
 }
@@ -198,6 +204,11 @@ impl InducingConfig {
                     unused.join(", ")
                 )));
             }
+        }
+        if self.method == InducingMethod::Stochastic && !self.warm_start {
+            return bad(
+                "warm_start = false: the stochastic fit has no warm start (only method = \"collapsed\" reads it): remove it",
+            );
         }
         if self.offset_coupling && !self.local_step {
             return bad(
