@@ -149,9 +149,62 @@ fn scale_cols(x: &Mat<f64>, w: impl Fn(usize) -> f64) -> Mat<f64> {
     Mat::from_fn(x.nrows(), x.ncols(), |i, j| x[(i, j)] * w(j))
 }
 
-/// `I + x xᵀ` for the columns of `x`, factorised.
+/// `structure` of `dst = l · r` (a lower or rectangular destination, a triangular or full `l`).
+fn structured_product(
+    dst: faer::linalg::matmul::triangular::BlockStructure,
+    l: faer::MatRef<'_, f64>,
+    l_structure: faer::linalg::matmul::triangular::BlockStructure,
+    r: faer::MatRef<'_, f64>,
+) -> Mat<f64> {
+    use faer::linalg::matmul::triangular::{BlockStructure, matmul};
+    let mut out = Mat::zeros(l.nrows(), r.ncols());
+    matmul(
+        out.as_mut(),
+        dst,
+        faer::Accum::Replace,
+        l,
+        l_structure,
+        r,
+        BlockStructure::Rectangular,
+        1.0,
+        faer::Par::Seq,
+    );
+    out
+}
+
+/// The lower triangle of `x yᵀ` (half a product; the upper triangle is zero), for products
+/// known to be symmetric.
+fn symmetric_lower(x: &Mat<f64>, y: &Mat<f64>) -> Mat<f64> {
+    use faer::linalg::matmul::triangular::BlockStructure;
+    structured_product(BlockStructure::TriangularLower, x.as_ref(), BlockStructure::Rectangular, y.transpose())
+}
+
+/// `x yᵀ` for a product known to be symmetric: its lower triangle computed and mirrored.
+fn symmetric(x: &Mat<f64>, y: &Mat<f64>) -> Mat<f64> {
+    let mut g = symmetric_lower(x, y);
+    for j in 0..g.ncols() {
+        for i in 0..j {
+            g[(i, j)] = g[(j, i)];
+        }
+    }
+    g
+}
+
+/// `L x` for a lower-triangular `L` (half a product).
+fn lower_times(l: faer::MatRef<'_, f64>, x: &Mat<f64>) -> Mat<f64> {
+    use faer::linalg::matmul::triangular::BlockStructure;
+    structured_product(BlockStructure::Rectangular, l, BlockStructure::TriangularLower, x.as_ref())
+}
+
+/// `Lᵀ x` for a lower-triangular `L` (half a product).
+fn lower_transpose_times(l: &Mat<f64>, x: &Mat<f64>) -> Mat<f64> {
+    use faer::linalg::matmul::triangular::BlockStructure;
+    structured_product(BlockStructure::Rectangular, l.transpose(), BlockStructure::TriangularUpper, x.as_ref())
+}
+
+/// `I + x xᵀ` for the columns of `x`, factorised (the factorisation reads the lower triangle).
 fn identity_plus_gram(x: &Mat<f64>, what: &'static str) -> Result<Cholesky> {
-    let mut b = x * x.transpose();
+    let mut b = symmetric_lower(x, x);
     for i in 0..b.nrows() {
         b[(i, i)] += 1.0;
     }
@@ -278,7 +331,7 @@ impl<'a> CollapsedElbo<'a> {
             std::cmp::Ordering::Equal => 0.5 * p[(i, i)],
             std::cmp::Ordering::Less => 0.0,
         });
-        let d_at = lz.solve_lower(&dkzn) - &phi * &at;
+        let d_at = lz.solve_lower(&dkzn) - lower_times(phi.as_ref(), &at);
         Ok(Projection { at, d_at })
     }
 
@@ -323,7 +376,7 @@ impl<'a> CollapsedElbo<'a> {
         let cdiag: Vec<f64> = (0..n).map(|i| d[i] - vn[i]).collect();
         // diag(C⁻¹ S C⁻¹)ᵢ = dᵢ² sᵢ² − 2 dᵢ sᵢ² ‖Vᵢ‖² + Vᵢᵀ (V S Vᵀ) Vᵢ.
         let vs = scale_cols(&v, |j| s2[j].sqrt());
-        let rv = (&vs * vs.transpose()) * &v;
+        let rv = symmetric(&vs, &vs) * &v;
         let csc: Vec<f64> = (0..n)
             .map(|i| {
                 let quad: f64 = v.col(i).iter().zip(rv.col(i).iter()).map(|(x, y)| x * y).sum();
@@ -340,7 +393,13 @@ impl<'a> CollapsedElbo<'a> {
         // ∂/∂Aᵀ of that part: (Aᵀa) aᵀ + (H S) D − ((H S) Vᵀ) V − H, then ⟨·, dAᵀ⟩.
         let at_a = &at * Mat::from_fn(n, 1, |i, _| a[i]);
         let hs = scale_cols(&h, |j| s2[j]);
-        let hsvv = (&hs * v.transpose()) * &v;
+        // (H S Vᵀ) V = L_B⁻ᵀ (V S Vᵀ V), H = L_B⁻ᵀ V.
+        let mut hsvv = rv.clone();
+        faer::linalg::triangular_solve::solve_upper_triangular_in_place(
+            lb.l().transpose(),
+            hsvv.as_mut(),
+            faer::Par::Seq,
+        );
         let mut d_ul = 0.0;
         for j in 0..n {
             let (ch, chs, chv, cd) = (h.col(j), hs.col(j), hsvv.col(j), d_at.col(j));
@@ -357,21 +416,21 @@ impl<'a> CollapsedElbo<'a> {
         value += -0.5 * (tr_psi - tr_psi_binv);
         let mut d_lpsi = &binv_l - lpsi;
         // d/dusᵢ: ½ dᵢ ‖L_Ψᵀ B⁻¹ Aᵀ eᵢ‖² = ½ σ²ᵢ ‖(L_Ψᵀ H)ᵢ‖²; d/dAᵀ: −B⁻¹ Ψ H.
-        let k1 = lpsi.transpose() * &h;
+        let k1 = lower_transpose_times(lpsi, &h);
         for (i, k) in col_norms2(&k1).into_iter().enumerate() {
             d_us[i] += 0.5 * sigma2[i] * k;
         }
         d_ul -= frobenius(&(&binv_l * &k1), &d_at);
 
         // The entropy's ½ log |J|, J = I + L_Ψᵀ F L_Ψ, F = Aᵀ S⁻¹ A.
-        let g = lpsi.transpose() * &at;
+        let g = lower_transpose_times(lpsi, &at);
         let lj = identity_plus_gram(
             &scale_cols(&g, |j| 1.0 / s2[j].sqrt()),
             "the collapsed posterior's I + L_Ψᵀ Aᵀ S⁻¹ A L_Ψ",
         )?;
         value += 0.5 * lj.log_det();
         let ts = scale_cols(&at, |j| 1.0 / s2[j].sqrt());
-        let f = &ts * ts.transpose();
+        let f = symmetric(&ts, &ts);
         let jinv = lj.inverse();
         d_lpsi += &f * lpsi * &jinv;
         let ljg = lj.solve_lower(&g);
@@ -382,7 +441,7 @@ impl<'a> CollapsedElbo<'a> {
         d_ul += frobenius(&scale_cols(&(&p1 * &at), |j| 1.0 / s2[j]), &d_at);
 
         // The likelihood: each comparison's variance sᵢ² + sⱼ² + ‖L_Ψᵀ(aⱼ − aᵢ)‖² + ρᵢⱼ.
-        let dg = lpsi.transpose() * &d_at;
+        let dg = lower_transpose_times(lpsi, &d_at);
         let kernel = self.kernel(ul);
         let np = self.pairs.len();
         let (mut kp, mut dkp) = (vec![0.0; np], vec![0.0; np]);
@@ -424,7 +483,7 @@ impl<'a> CollapsedElbo<'a> {
                 y[(k, i)] -= delta;
             }
         }
-        d_lpsi += (&y * at.transpose()) * lpsi * 2.0;
+        d_lpsi += symmetric(&y, &at) * lpsi * 2.0;
         Ok((PriorTerm { value, d_mu, d_s2, d_ul, d_us }, d_lpsi))
     }
 
