@@ -51,7 +51,7 @@ use ndarray::{Array1, Array2};
 use ptrank_core::Observer;
 use rand::Rng;
 
-use super::fit::{Schedule, initial_params, stochastic_ascent};
+use super::fit::{Schedule, damped_newton_step, initial_params, stochastic_ascent};
 use super::inducing::{InducingConfig, InducingPosterior, StateOffsets, kmeans_inducing};
 use super::model::{Family, MeanFieldLayout, PriorTerm, PtrElbo, PtrPriors, PtrProblem};
 use crate::kernel::Kernel;
@@ -738,17 +738,7 @@ impl CollapsedElbo<'_> {
             let t = Cholesky::new(&kmat, "the warm start's I − V E⁻¹ Vᵀ")?.solve_mat(&vy);
             let corr = xm.transpose() * t;
             let newton: Vec<f64> = (0..n).map(|i| y[i] + corr[(i, 0)]).collect();
-            let mut step = 1.0;
-            let (mut next, mut next_value);
-            loop {
-                next = r.iter().zip(&newton).map(|(r, t)| r + step * (t - r)).collect::<Vec<_>>();
-                next_value = objective(&next);
-                if next_value >= value - 1e-12 * value.abs() || step < 1e-3 {
-                    break;
-                }
-                step *= 0.5;
-            }
-            let moved = r.iter().zip(&next).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+            let (next, next_value, moved) = damped_newton_step(&r, &newton, value, objective);
             r = next;
             value = next_value;
             if moved < 1e-6 {
@@ -915,13 +905,18 @@ mod tests {
         }
     }
 
+    /// The same states and comparisons as a dense problem (with its distances) and as the
+    /// collapsed fit's (without).
+    fn dense_and_collapsed_problems(n: usize, d: usize, seed: u64) -> (PtrProblem, PtrProblem) {
+        let (x, pairs) = states(n, d, seed);
+        (PtrProblem::new(x.view(), &pairs).unwrap(), PtrProblem::without_distances(x.view(), &pairs).unwrap())
+    }
+
     #[test]
     fn at_m_equal_n_with_inducing_inputs_at_the_states_it_is_the_dense_elbo() {
         // Q = K and ρ = 0: the same family, the same draws, the same value and gradient as the
         // dense mean-field ELBO (its trace computed exactly), up to the jitter on K_zz.
-        let (x, pairs) = states(9, 2, 4);
-        let dense_problem = PtrProblem::new(x.view(), &pairs).unwrap();
-        let problem = PtrProblem::without_distances(x.view(), &pairs).unwrap();
+        let (dense_problem, problem) = dense_and_collapsed_problems(9, 2, 4);
         let priors = PtrPriors::default();
         let dense = PtrElbo::new(&dense_problem, priors, 20);
         let elbo = CollapsedElbo::new(&problem, priors, problem.x.clone(), 20, 1e-11);
@@ -941,9 +936,7 @@ mod tests {
     fn warm_start_is_the_dense_laplace_start_at_m_equal_n_and_raises_the_starting_bound() {
         // At M = N with the inducing inputs at the states Q = K: the MAP and the precision's
         // diagonal are the dense warm start's (its N × N Newton steps), up to the jitter.
-        let (x, pairs) = states(12, 2, 21);
-        let dense_problem = PtrProblem::new(x.view(), &pairs).unwrap();
-        let problem = PtrProblem::without_distances(x.view(), &pairs).unwrap();
+        let (dense_problem, problem) = dense_and_collapsed_problems(12, 2, 21);
         let priors = PtrPriors::default();
         let elbo = CollapsedElbo::new(&problem, priors, problem.x.clone(), 20, 1e-11);
         let mut dense = initial_params(Family::MeanField, problem.n(), &priors);

@@ -392,6 +392,28 @@ pub(crate) fn warm_start(problem: &PtrProblem, priors: &PtrPriors, family: Famil
     Ok(())
 }
 
+/// One damped Newton step of a warm start from `r` toward the Newton point `newton`: the full
+/// step, halved until the objective does not fall (rarely needed: the objective is concave; near
+/// the optimum a full step may "lose" by rounding, hence the tolerance). Returns the new point,
+/// its objective and the largest coordinate move.
+pub(crate) fn damped_newton_step(
+    r: &[f64],
+    newton: &[f64],
+    value: f64,
+    objective: impl Fn(&[f64]) -> f64,
+) -> (Vec<f64>, f64, f64) {
+    let mut step = 1.0;
+    loop {
+        let next: Vec<f64> = r.iter().zip(newton).map(|(r, t)| r + step * (t - r)).collect();
+        let next_value = objective(&next);
+        if next_value >= value - 1e-12 * value.abs() || step < 1e-3 {
+            let moved = r.iter().zip(&next).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+            return (next, next_value, moved);
+        }
+        step *= 0.5;
+    }
+}
+
 /// The Laplace approximation of `p(r | g)` at log length scale `log_l` and log noise variances
 /// `log_noise`: the MAP `r` and the precision `C⁻¹ + W` there, or `None` when Newton's method
 /// does not end finite.
@@ -452,19 +474,7 @@ fn laplace_fit(
         // The Newton point solves (C⁻¹ + W) r' = W r + ∇ log-likelihood.
         let b = system(&r, &mut a);
         let newton = Cholesky::new(&a, "the warm start's Newton system C⁻¹ + W")?.solve_vec(&b);
-        // Step-halving keeps every step an ascent step (rarely needed: the objective is concave;
-        // near the optimum a full step may "lose" by rounding, hence the tolerance).
-        let mut step = 1.0;
-        let (mut next, mut next_value);
-        loop {
-            next = r.iter().zip(&newton).map(|(r, t)| r + step * (t - r)).collect::<Vec<_>>();
-            next_value = objective(&next);
-            if next_value >= value - 1e-12 * value.abs() || step < 1e-3 {
-                break;
-            }
-            step *= 0.5;
-        }
-        let moved = r.iter().zip(&next).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+        let (next, next_value, moved) = damped_newton_step(&r, &newton, value, objective);
         r = next;
         value = next_value;
         if moved < 1e-6 {
