@@ -102,3 +102,19 @@ pub fn shape_rows(rows: Array2<f32>, obs_shape: &[usize]) -> ArrayD<f32> {
     ArrayD::from_shape_vec(IxDyn(&shape), flat.into_raw_vec_and_offset().0)
         .unwrap_or_else(|_| ArrayD::zeros(IxDyn(&[n])))
 }
+
+/// A `seed` argument: an integer from 0 to 2**64 − 1, refused with `InvalidInputError` (naming
+/// `seed`) otherwise, instead of PyO3's bare `OverflowError`.
+#[derive(Debug, Clone, Copy)]
+pub struct Seed(pub u64);
+
+impl<'a, 'py> FromPyObject<'a, 'py> for Seed {
+    type Error = PyErr;
+
+    fn extract(obj: pyo3::Borrowed<'a, 'py, PyAny>) -> PyResult<Self> {
+        obj.extract::<u64>().map(Seed).map_err(|_| {
+            let shown = obj.repr().map(|r| r.to_string()).unwrap_or_else(|_| "a value without a repr".into());
+            invalid(format!("seed must be an integer from 0 to 2**64 - 1, got {shown}"))
+        })
+    }
+}

@@ -5,7 +5,7 @@ use ptrank_plan::bayes_opt::{BayesOptConfig, BayesOptUcb, Pose};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyTuple};
 
-use crate::arrays::f64_vec;
+use crate::arrays::{Seed, f64_vec};
 use crate::config::{table, to_py};
 use crate::errors::{IntoPy, guard, invalid};
 
@@ -36,11 +36,11 @@ pub struct PyBayesOptUcb {
 #[pymethods]
 impl PyBayesOptUcb {
     #[new]
-    #[pyo3(signature = (lower, upper, *, seed = 0, **settings))]
+    #[pyo3(signature = (lower, upper, *, seed = Seed(0), **settings))]
     fn new(
         lower: &Bound<'_, PyAny>,
         upper: &Bound<'_, PyAny>,
-        seed: u64,
+        seed: Seed,
         settings: Option<&Bound<'_, PyDict>>,
     ) -> PyResult<Self> {
         let mut t = match settings {
@@ -53,7 +53,7 @@ impl PyBayesOptUcb {
         let config: BayesOptConfig = toml::Value::Table(t)
             .try_into()
             .map_err(|e: toml::de::Error| invalid(format!("BayesOptUcb: {}", e.message().replace('\n', " "))))?;
-        Ok(Self { inner: BayesOptUcb::new(config, seed).py()? })
+        Ok(Self { inner: BayesOptUcb::new(config, seed.0).py()? })
     }
 
     /// The next pose to observe, float64 ``[3]``.

@@ -10,7 +10,7 @@ use ptrank_core::{Demonstrations, PairSampler, Trajectory, rng_from_seed};
 use pyo3::prelude::*;
 use pyo3::types::PyTuple;
 
-use crate::arrays::{f32_array, flatten_rows, i64_array, shape_rows};
+use crate::arrays::{Seed, f32_array, flatten_rows, i64_array, shape_rows};
 use crate::errors::{IntoPy, guard, invalid};
 
 /// Demonstrations: sequences of observations, each with at least two frames, all of one
@@ -139,13 +139,13 @@ pub fn load_demos(py: Python<'_>, path: PathBuf, color: bool) -> PyResult<PyDemo
 /// ``pairs`` in all (default 10 per frame), split evenly between demonstrations, two distinct
 /// frames of one demonstration each, later preferred.
 #[pyfunction]
-#[pyo3(signature = (lengths, pairs = None, seed = 0, *, min_gap = 1, allow_ties = false, swapped = false, balanced = true))]
+#[pyo3(signature = (lengths, pairs = None, seed = Seed(0), *, min_gap = 1, allow_ties = false, swapped = false, balanced = true))]
 #[allow(clippy::too_many_arguments)]
 pub fn sample_pairs<'py>(
     py: Python<'py>,
     lengths: &Bound<'py, PyAny>,
     pairs: Option<usize>,
-    seed: u64,
+    seed: Seed,
     min_gap: usize,
     allow_ties: bool,
     swapped: bool,
@@ -171,7 +171,7 @@ pub fn sample_pairs<'py>(
         }
     };
     let sampler = PairSampler { count: pairs, min_gap, allow_ties, swapped, balanced, ..PairSampler::default() };
-    let list = py.detach(|| guard(|| sampler.sample_lengths(&lengths, &mut rng_from_seed(seed)).py()))?;
+    let list = py.detach(|| guard(|| sampler.sample_lengths(&lengths, &mut rng_from_seed(seed.0)).py()))?;
     let mut out = Array2::<i64>::zeros((list.len(), 4));
     for (row, c) in out.rows_mut().into_iter().zip(&list) {
         let mut row = row;

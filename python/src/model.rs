@@ -19,7 +19,7 @@ use ptrank_nn::train::Checkpointing;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyTuple};
 
-use crate::arrays::{f32_array, flatten_rows, i64_array};
+use crate::arrays::{Seed, f32_array, flatten_rows, i64_array};
 use crate::config::{config_text, toml_text_to_py};
 use crate::demos::PyDemonstrations;
 use crate::errors::{IntoPy, guard, invalid, panic_error, raise};
@@ -49,6 +49,12 @@ pub struct PyRewardModel {
 impl PyRewardModel {
     fn moments(&self, py: Python<'_>, obs: &Bound<'_, PyAny>) -> PyResult<(Array1<f64>, Array1<f64>, bool)> {
         let shape = self.model.obs_shape().to_vec();
+        if obs.is_instance_of::<PyDemonstrations>() {
+            return Err(invalid(format!(
+                "observations: got a Demonstrations; predict takes an array [n, {}] of observations (demos.stacked() is every frame of it)",
+                shape.iter().map(ToString::to_string).collect::<Vec<_>>().join(", ")
+            )));
+        }
         let mut a = f32_array(obs, "observations")?;
         if shape == [1] {
             // Scalar states, as `Demonstrations` reads them: a 1-D array is a batch, a 0-d value
@@ -285,13 +291,13 @@ fn encoder_of(model: &PyRewardModel) -> PyResult<VaeEncoder> {
 /// The same demonstrations, learner, config and seed give the same model as ``ptrank fit``, bit
 /// for bit. Ctrl-C stops the fit and raises ``KeyboardInterrupt``.
 #[pyfunction]
-#[pyo3(signature = (demos, learner = "gp-ptr", *, seed = 0, config = None, comparisons = None, progress = false, encoder = None, device = None))]
+#[pyo3(signature = (demos, learner = "gp-ptr", *, seed = Seed(0), config = None, comparisons = None, progress = false, encoder = None, device = None))]
 #[allow(clippy::too_many_arguments)]
 pub fn fit(
     py: Python<'_>,
     demos: &Bound<'_, PyAny>,
     learner: &str,
-    seed: u64,
+    seed: Seed,
     config: Option<&Bound<'_, PyAny>>,
     comparisons: Option<&Bound<'_, PyAny>>,
     progress: bool,
@@ -352,7 +358,7 @@ pub fn fit(
                         color: false,
                     };
                     let mut run = Run { checkpoints: Checkpointing::default(), device, observer: Some(&mut relay) };
-                    let fitted = entry.fit(text.as_deref(), &Overrides::default(), &data, seed, &mut run)?;
+                    let fitted = entry.fit(text.as_deref(), &Overrides::default(), &data, seed.0, &mut run)?;
                     // A diverged fit is an error, as `ptrank fit` refuses to save it.
                     fitted.model.check_finite()?;
                     Ok(fitted)
@@ -427,7 +433,7 @@ pub fn fit(
     Ok(PyRewardModel {
         model: Arc::new(fitted.model),
         settings: Settings::Toml(fitted.config_toml),
-        seed: Some(seed),
+        seed: Some(seed.0),
         summary: fitted.summary,
     })
 }

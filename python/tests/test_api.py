@@ -88,6 +88,17 @@ def test_bad_inputs_raise_with_the_clis_message(tmp_path: Path, demos_list: list
         model.predict(np.zeros((4, 3)))
     with pytest.raises(ValueError, match="not finite"):
         model.predict(np.array([[0.0, np.inf]]))
+    with pytest.raises(ValueError, match=r"got a Demonstrations; predict takes an array \[n, 2\]"):
+        model.predict(d)
+    with pytest.raises(ValueError, match="is a file, not a model folder"):
+        ptrank.load_model(tmp_path / "bad.npz")
+    for seed in (-1, 2**70, "1"):
+        with pytest.raises(ptrank.InvalidInputError, match="seed must be an integer from 0 to 2"):
+            ptrank.fit(d, seed=seed, config=FAST_GP)
+    with pytest.raises(ptrank.InvalidInputError, match="seed must be"):
+        ptrank.sample_pairs(d.lengths, pairs=5, seed=-3)
+    with pytest.raises(ValueError, match=r"the \[pairs\] settings are not used: the comparisons are given"):
+        ptrank.fit(d, comparisons=np.array([[0, 0, 1, 1]]), config={"pairs": {"count": 100}})
     config = tmp_path / "c.toml"
     config.write_text("[advi]\nmax_iterations = 'many'\n")
     with pytest.raises(ValueError, match="c.toml"):

@@ -11,7 +11,7 @@ use std::time::Instant;
 use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand};
 use ndarray::Array2;
-use ptrank_core::io::write_file_atomically;
+use ptrank_core::io::{check_output_dir, claim_output_dir, write_file_atomically};
 use ptrank_core::metrics::spearman_rho;
 use ptrank_core::{Demonstrations, PairSampler, Trajectory, rng_from_seed};
 use ptrank_gp::OptimizerKind;
@@ -230,6 +230,7 @@ fn parse_inducing_method(s: &str) -> std::result::Result<ptrank_gp::ptr::Inducin
 }
 
 fn run_inducing(args: &InducingBenchArgs) -> Result<()> {
+    check_output_dir(&args.out)?;
     let mut rng = rng_from_seed(args.seed);
     let (demos, truth) = synthetic_latent(args.n, args.demos, args.dim, &mut rng)?;
     let sampler = PairSampler { count: Some(args.pairs_per_state * args.n), ..PairSampler::default() };
@@ -275,7 +276,7 @@ fn run_inducing(args: &InducingBenchArgs) -> Result<()> {
             dense_cfg.fit_comparisons(&demos, &comparisons, &mut rng_from_seed(args.seed), &mut ptrank_core::Silent)?;
         let s = t.elapsed().as_secs_f64();
         let dm = ptrank_core::RewardModel::reward_batch(&dense, x.view())?;
-        std::fs::create_dir_all(&args.out).with_context(|| format!("{}: cannot create", args.out.display()))?;
+        claim_output_dir(&args.out)?;
         let mut out = String::from("reward\n");
         for v in &dm {
             out.push_str(&format!("{v}\n"));
@@ -321,7 +322,7 @@ fn run_inducing(args: &InducingBenchArgs) -> Result<()> {
         lengthscale: r.lengthscale,
         dense_lengthscale: dense_l,
     };
-    std::fs::create_dir_all(&args.out).with_context(|| format!("{}: cannot create", args.out.display()))?;
+    claim_output_dir(&args.out)?;
     let mut out = String::from("reward\n");
     for v in &mean {
         out.push_str(&format!("{v}\n"));
@@ -423,11 +424,12 @@ fn write_text(path: &Path, text: &str) -> Result<()> {
 }
 
 fn run_gp_ptr(args: &GpPtrBenchArgs) -> Result<()> {
+    check_output_dir(&args.out)?;
     let mut rng = rng_from_seed(args.seed);
     let demos = synthetic_exploratory(args.n, args.demos, &mut rng)?;
     let sampler = PairSampler { count: Some(args.pairs_per_state * args.n), ..PairSampler::default() };
     let comparisons = sampler.sample(&demos, &mut rng)?;
-    std::fs::create_dir_all(&args.out).with_context(|| format!("{}: cannot create", args.out.display()))?;
+    claim_output_dir(&args.out)?;
     let states = demos.stacked_obs();
     let mut s = String::from("x0,x1\n");
     for r in states.rows() {

@@ -10,11 +10,13 @@ use std::time::Instant;
 use anyhow::{Result, bail};
 use clap::Args;
 use ptrank_core::io::npz::write_npz;
-use ptrank_core::io::write_file_atomically;
+use ptrank_core::io::{check_output_dir, write_dir_atomically, write_file_atomically};
 use ptrank_core::metrics::{kendall_tau_b, spearman_rho};
 use ptrank_core::{Demonstrations, RewardLearner, RewardModel, Trajectory, UncertainReward, rng_from_seed};
 use ptrank_envs::GridWorld;
-use ptrank_learn::{GpLtrConfig, GpPtrConfig, SavedModel};
+use ptrank_learn::catalogue::{self, FitData, Overrides, Run};
+use ptrank_learn::{GpLtrConfig, GpPtrConfig};
+use ptrank_nn::train::Checkpointing;
 use ptrank_plan::GpMpcExplorer;
 
 use crate::progress::BarObserver;
@@ -45,6 +47,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
     if args.count == 0 {
         bail!("--count must be at least 1");
     }
+    check_output_dir(&args.out)?;
     let start = Instant::now();
     let mut rng = rng_from_seed(args.seed);
     let world = GridWorld::random(args.size, &mut rng);
@@ -71,9 +74,12 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         paths.iter().map(Vec::len).collect::<Vec<_>>()
     );
 
-    let config = GpPtrConfig::default();
-    let mut bar = BarObserver::new("GP-PTR ADVI", config.advi.max_iterations);
-    let model = config.fit_observed(&demos, &mut rng, &mut bar)?;
+    // Fitted as `ptrank fit --demos DIR/demos.npz --seed S` fits (the same model, bit for bit).
+    let entry = catalogue::learner("gp-ptr")?;
+    let mut bar = BarObserver::new("GP-PTR ADVI", GpPtrConfig::default().advi.max_iterations);
+    let mut run = Run { checkpoints: Checkpointing::default(), device: None, observer: Some(&mut bar) };
+    let fitted = entry.fit(None, &Overrides::default(), &FitData::new(&demos), args.seed, &mut run)?;
+    let model = fitted.model;
     let ltr = GpLtrConfig::default().fit(&demos, &mut rng)?;
 
     let cells = world.cells();
@@ -101,30 +107,34 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         );
     }
 
-    std::fs::create_dir_all(&args.out).map_err(|e| anyhow::anyhow!("{}: {e}", args.out.display()))?;
-    write_npz(&args.out.join("demos.npz"), &demos)?;
-    SavedModel::from(model).save(&args.out.join("model"), Some(args.seed))?;
-    write_file_atomically(&args.out.join("cells.csv"), |w| {
-        let mut text = String::from("x,y,true_reward,reward_mean,reward_std\n");
-        for (i, &(x, y)) in cells.iter().enumerate() {
-            text.push_str(&format!("{x},{y},{},{},{}\n", truth[i], mean[i], var[i].sqrt()));
-        }
-        w.write_all(text.as_bytes()).map_err(|e| ptrank_core::Error::io(&args.out.join("cells.csv"), e))
-    })?;
-    let figure = args.out.join("demo.png");
     let std: Vec<f64> = var.iter().map(|v| v.sqrt()).collect();
-    grid_panels(
-        &figure,
-        args.size,
-        &[
-            Panel { title: "true reward".into(), values: &truth },
-            Panel { title: "GP-PTR mean".into(), values: &m },
-            Panel { title: "GP-PTR std".into(), values: &std },
-            Panel { title: "GP-LTR".into(), values: &l },
-        ],
-        &paths,
-        world.goal,
-    )?;
+    write_dir_atomically(&args.out, |dir| {
+        write_npz(&dir.join("demos.npz"), &demos)?;
+        model.save_with(&dir.join("model"), Some(args.seed), &[("config.toml", fitted.config_toml.clone())])?;
+        let cells_csv = dir.join("cells.csv");
+        write_file_atomically(&cells_csv, |w| {
+            let mut text = String::from("x,y,true_reward,reward_mean,reward_std\n");
+            for (i, &(x, y)) in cells.iter().enumerate() {
+                text.push_str(&format!("{x},{y},{},{},{}\n", truth[i], mean[i], std[i]));
+            }
+            w.write_all(text.as_bytes()).map_err(|e| ptrank_core::Error::io(&cells_csv, e))
+        })?;
+        grid_panels(
+            &dir.join("demo.png"),
+            args.size,
+            &[
+                Panel { title: "true reward".into(), values: &truth },
+                Panel { title: "GP-PTR mean".into(), values: &m },
+                Panel { title: "GP-PTR std".into(), values: &std },
+                Panel { title: "GP-LTR".into(), values: &l },
+            ],
+            &paths,
+            world.goal,
+        )
+        .map_err(|e| {
+            ptrank_core::Error::InvalidData(format!("cannot draw {}: {e:#}", args.out.join("demo.png").display()))
+        })
+    })?;
     println!(
         "wrote {0}/demo.png, {0}/demos.npz, {0}/model/, {0}/cells.csv in {1:.1}s",
         args.out.display(),

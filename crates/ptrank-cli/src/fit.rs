@@ -202,12 +202,15 @@ pub fn run(args: &FitArgs) -> Result<()> {
     let data =
         FitData { demos: &demos, comparisons: comparisons.as_ref(), encoder: encoder.as_ref(), color: args.color };
     let overrides = args.overrides();
-    // The file alone first, so that its errors name it; then with the flags.
-    if let (Some(text), Some(path)) = (&config, &args.config) {
-        (entry.resolve)(Some(text), &Overrides::default(), &data)
-            .map_err(|e| anyhow::anyhow!("{}: invalid config: {e}", path.display()))?;
+    // With the flags; on an error, the file alone, so that the file's own errors name it (a
+    // file whose `[inducing]` section needs `--inducing M` is fine with the flag).
+    if let Err(e) = (entry.resolve)(config.as_deref(), &overrides, &data) {
+        if let (Some(text), Some(path)) = (&config, &args.config) {
+            (entry.resolve)(Some(text), &Overrides::default(), &data)
+                .map_err(|e| anyhow::anyhow!("{}: invalid config: {}", path.display(), config_message(&e)))?;
+        }
+        return Err(e.into());
     }
-    (entry.resolve)(config.as_deref(), &overrides, &data)?;
     if entry.settings.contains(&Setting::Encoder) && encoder.is_none() {
         eprintln!("no --encoder: training a VAE on the frames first");
     }
@@ -246,4 +249,13 @@ pub fn run(args: &FitArgs) -> Result<()> {
     }
     println!("model written to {}", args.out.display());
     Ok(())
+}
+
+/// A configuration error's message without the "invalid configuration" prefix (the caller
+/// names the file and says "invalid config" already).
+fn config_message(e: &ptrank_core::Error) -> String {
+    match e {
+        ptrank_core::Error::InvalidConfig(m) => m.clone(),
+        other => other.to_string(),
+    }
 }

@@ -85,6 +85,9 @@ fn main() -> ExitCode {
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
+        // The reader went away (`ptrank predict … | head`): stop quietly, with the status of a
+        // process SIGPIPE ended (128 + 13), as other Unix tools do.
+        Err(e) if broken_pipe(&e) => ExitCode::from(141),
         Err(e) => {
             // One line: the chain joined, newlines folded.
             let msg = format!("{e:#}").replace('\n', " ");
@@ -92,4 +95,15 @@ fn main() -> ExitCode {
             ExitCode::FAILURE
         }
     }
+}
+
+/// Whether `e` comes from writing to a pipe whose reader has closed it.
+fn broken_pipe(e: &anyhow::Error) -> bool {
+    e.chain().any(|c| {
+        let io = match c.downcast_ref::<ptrank_core::Error>() {
+            Some(ptrank_core::Error::Io { cause, .. }) => Some(cause),
+            _ => c.downcast_ref::<std::io::Error>(),
+        };
+        io.is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
+    })
 }

@@ -42,7 +42,9 @@ pub struct SimulateDemosArgs {
     /// Demonstrations (the paper: 10 ultrasound scans; 100 episodes of a control task).
     #[arg(long)]
     pub count: Option<usize>,
-    /// Frames per demonstration (ultrasound; the paper: ≈ 500).
+    /// Most frames per demonstration (ultrasound): a scan stops once it has settled on a good
+    /// view, or at this cap (default 600; the paper: ≈ 500 on average). A small cap gives every
+    /// scan the same length, which T-REX cannot rank.
     #[arg(long)]
     pub frames: Option<usize>,
     /// Seed of the phantoms and the demonstrator, or of the expert and its episodes.

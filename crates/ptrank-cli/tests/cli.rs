@@ -124,6 +124,35 @@ fn given_comparisons_are_used_and_checked() {
     let out_dir = dir.path().join("m2");
     let out = ptrank(&["fit", "--demos", s(&demos), "--comparisons", s(&bad), "--out", s(&out_dir)]);
     assert_refused(&out, "bad.csv", &out_dir);
+    // Named by its CSV line, as the parse errors are.
+    assert!(String::from_utf8_lossy(&out.stderr).contains("row 2 names frames (0, 6)"));
+    // Given comparisons are not sampled: a pair count beside them is refused, not ignored.
+    let out = ptrank(&["fit", "--demos", s(&demos), "--comparisons", s(&good), "--pairs", "100", "--out", s(&out_dir)]);
+    assert_refused(&out, "--pairs does not apply with --comparisons", &out_dir);
+    let cfg = dir.path().join("pairs.toml");
+    std::fs::write(&cfg, "[pairs]\ncount = 100\n").unwrap();
+    let out =
+        ptrank(&["fit", "--demos", s(&demos), "--comparisons", s(&good), "--config", s(&cfg), "--out", s(&out_dir)]);
+    assert_refused(&out, "pairs.toml: invalid config: the [pairs] settings are not used", &out_dir);
+}
+
+#[cfg(unix)]
+#[test]
+fn a_closed_pipe_ends_the_output_quietly() {
+    let dir = tempfile::tempdir().unwrap();
+    let demos = csv_demos(dir.path(), 2, 6);
+    let model = dir.path().join("model");
+    assert!(ptrank(&["fit", "--demos", s(&demos), "--iterations", "50", "--out", s(&model)]).status.success());
+    // The reader is gone before ptrank writes: the write fails with EPIPE.
+    let (reader, writer) = std::io::pipe().unwrap();
+    drop(reader);
+    let out = Command::new(env!("CARGO_BIN_EXE_ptrank"))
+        .args(["predict", "--model", s(&model), "--demos", s(&demos)])
+        .stdout(writer)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(141), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(out.stderr.is_empty(), "{}", String::from_utf8_lossy(&out.stderr));
 }
 
 #[test]
@@ -327,6 +356,21 @@ fn demo_runs_and_writes_its_figure() {
     assert!(img.width() > 400, "{} × {}", img.width(), img.height());
     assert!(out_dir.join("model").join("model.json").is_file());
     assert!(out_dir.join("demos.npz").is_file());
+    // Its model is the one `ptrank fit` gives on its demonstrations with its seed, bit for bit.
+    let refit = dir.path().join("refit");
+    let out = ptrank(&["fit", "--demos", s(&out_dir.join("demos.npz")), "--seed", "0", "--out", s(&refit)]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    for name in ["weights.safetensors", "config.toml"] {
+        assert_eq!(std::fs::read(out_dir.join("model").join(name)).unwrap(), std::fs::read(refit.join(name)).unwrap());
+    }
+    // A folder of the user's own is refused and left as it was.
+    let own = dir.path().join("own");
+    std::fs::create_dir_all(&own).unwrap();
+    std::fs::write(own.join("cells.csv"), "mine").unwrap();
+    let out = ptrank(&["demo", "--size", "6", "--count", "3", "--out", s(&own)]);
+    assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("ptrank did not write"));
+    assert_eq!(std::fs::read_to_string(own.join("cells.csv")).unwrap(), "mine");
+    assert_eq!(std::fs::read_dir(&own).unwrap().count(), 1);
 }
 
 #[test]
@@ -366,13 +410,22 @@ fn inducing_points_on_request_and_automatically_beyond_the_auto_bounds() {
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
         (String::from_utf8_lossy(&o.stdout).into_owned(), String::from_utf8_lossy(&o.stderr).into_owned())
     };
+    // An [inducing] section is read once --inducing M asks for inducing points.
+    let sec = dir.path().join("inducing.toml");
+    std::fs::write(&sec, "[inducing]\nlearning_rate = 0.01\n").unwrap();
+    let (stdout, _) = fit(&["--config", s(&sec), "--inducing", "16"], "asked");
+    assert!(stdout.contains("inducing points: 16"), "{stdout}");
     let (_, stderr) = fit(&["--config", s(&cfg)], "auto");
     assert!(
         stderr.contains("inducing points: dense on 300 unique states would need") && stderr.contains("max_gib = 0.001"),
         "{stderr}"
     );
     let (stdout, stderr) = fit(&[], "dense");
-    assert!(!stdout.contains("inducing points") && !stderr.contains("inducing points"), "{stdout}{stderr}");
+    assert!(!stdout.contains("inducing points"), "{stdout}");
+    assert!(
+        stderr.contains("note: fitted the dense model: 300 unique states need") && stderr.contains("max_gib = 1 "),
+        "{stderr}"
+    );
 }
 
 #[test]
@@ -496,6 +549,13 @@ fn bench_bo_reports_every_n_and_the_loop() {
     let poses = std::fs::read_to_string(out.join("poses.csv")).unwrap();
     assert_eq!(poses.lines().next(), Some("x,y,z,reward"));
     assert_eq!(poses.lines().count(), 1 + 7);
+    // Its --out is a folder ptrank owns: one of the user's is refused, before any timing.
+    let own = dir.path().join("own");
+    std::fs::create_dir_all(&own).unwrap();
+    std::fs::write(own.join("poses.csv"), "mine").unwrap();
+    let refused = ptrank(&["bench", "bo", "--n", "3", "--repeats", "1", "--steps", "2", "--out", s(&own)]);
+    assert!(!refused.status.success() && String::from_utf8_lossy(&refused.stderr).contains("ptrank did not write"));
+    assert_eq!(std::fs::read_to_string(own.join("poses.csv")).unwrap(), "mine");
     let bad = ptrank(&["bench", "bo", "--grid", "4,3", "--steps", "0"]);
     assert!(!bad.status.success());
     assert!(String::from_utf8_lossy(&bad.stderr).contains("--grid"));

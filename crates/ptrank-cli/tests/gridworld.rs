@@ -180,7 +180,7 @@ fn sweep_by_count_writes_table_and_figure() {
     }
     // The printed table names the demonstrator and has a row per count.
     assert!(text.contains("(searching demonstrations,"), "{text}");
-    for x in ["| 2.0 |", "| 4.0 |"] {
+    for x in ["| 2 |", "| 4 |"] {
         assert!(text.lines().any(|l| l.starts_with(x)), "no `{x}` row in\n{text}");
     }
 }

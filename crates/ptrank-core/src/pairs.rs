@@ -61,13 +61,19 @@ pub struct Comparisons(Vec<Comparison>);
 impl Comparisons {
     /// Wraps `list` after checking that every frame it names exists in `demos`.
     pub fn new(list: Vec<Comparison>, demos: &Demonstrations) -> Result<Self> {
+        Self::checked(list, demos, |i| format!("comparison {i}"))
+    }
+
+    /// [`Comparisons::new`] with each comparison named by `name` (its index in `list`).
+    fn checked(list: Vec<Comparison>, demos: &Demonstrations, name: impl Fn(usize) -> String) -> Result<Self> {
         if list.is_empty() {
             return Err(Error::InvalidData("no comparisons were given".into()));
         }
         for (i, c) in list.iter().enumerate() {
             let Some(traj) = demos.trajectories().get(c.demo) else {
                 return Err(Error::InvalidData(format!(
-                    "comparison {i} names demonstration {} but there are only {}",
+                    "{} names demonstration {} but there are only {} (numbered from 0)",
+                    name(i),
                     c.demo,
                     demos.len()
                 )));
@@ -75,8 +81,11 @@ impl Comparisons {
             let t = traj.len();
             if c.t1 >= t || c.t2 >= t {
                 return Err(Error::InvalidData(format!(
-                    "comparison {i} names frames ({}, {}) of demonstration {} which has {t} frames",
-                    c.t1, c.t2, c.demo
+                    "{} names frames ({}, {}) of demonstration {} which has {t} frames (numbered from 0)",
+                    name(i),
+                    c.t1,
+                    c.t2,
+                    c.demo
                 )));
             }
         }
@@ -119,7 +128,8 @@ impl Comparisons {
             }
             list.push(Comparison { demo: field(0)?, t1: field(1)?, t2: field(2)?, g: g == 1 });
         }
-        Self::new(list, demos).map_err(|e| e.in_file(path))
+        // Named by CSV line, as the parse errors above are (the header is line 1).
+        Self::checked(list, demos, |i| format!("row {}", i + 2)).map_err(|e| e.in_file(path))
     }
 
     /// Number of comparisons.

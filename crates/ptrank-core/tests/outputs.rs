@@ -105,11 +105,16 @@ fn write_text(path: &Path, text: &str) -> ptrank_core::Result<()> {
 
 #[cfg(unix)]
 #[test]
-fn file_outputs_keep_modes_write_through_links_and_leave_devices_alone() {
+fn file_outputs_take_or_keep_modes_write_through_links_and_leave_devices_alone() {
     use std::os::unix::fs::{FileTypeExt, PermissionsExt};
     let dir = tempfile::tempdir().unwrap();
     let file = dir.path().join("rewards.csv");
     write_text(&file, "old").unwrap();
+    // A new file gets the mode `File::create` gives (the umask's), not a temporary file's 0o600.
+    let reference = dir.path().join("reference.csv");
+    std::fs::File::create(&reference).unwrap();
+    let mode = |p: &Path| std::fs::metadata(p).unwrap().permissions().mode() & 0o777;
+    assert_eq!(mode(&file), mode(&reference));
     std::fs::set_permissions(&file, std::fs::Permissions::from_mode(0o640)).unwrap();
     write_text(&file, "new").unwrap();
     assert_eq!(std::fs::read_to_string(&file).unwrap(), "new");

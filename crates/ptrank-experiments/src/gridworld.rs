@@ -683,7 +683,12 @@ pub fn sweep_table(rows: &[SweepRow], x_name: &str) -> String {
     s.push_str(&format!("\n|---|{}\n", "---|".repeat(methods.len())));
     for p in 0..points {
         let x = curves.values().find_map(|c| c.get(p).map(|v| v.0)).unwrap_or(f64::NAN);
-        s.push_str(&format!("| {x:.1} |"));
+        // Counts as integers; mean lengths with one decimal.
+        if x.fract() == 0.0 {
+            s.push_str(&format!("| {x:.0} |"));
+        } else {
+            s.push_str(&format!("| {x:.1} |"));
+        }
         for m in &methods {
             match curves[m].get(p) {
                 Some((_, y, se)) => s.push_str(&format!(" {y:.2} ± {se:.2} |")),

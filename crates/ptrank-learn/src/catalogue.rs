@@ -36,8 +36,8 @@ use std::time::Instant;
 
 use ndarray::{Array1, ArrayView2};
 use ptrank_core::{
-    Comparisons, Demonstrations, Error, Observer, Result, RewardLearner, RewardModel, Silent, UncertainReward,
-    rng_from_seed,
+    Comparisons, Demonstrations, Error, Observer, PairSampler, Result, RewardLearner, RewardModel, Silent,
+    UncertainReward, rng_from_seed,
 };
 use ptrank_nn::Compute;
 use ptrank_nn::train::Checkpointing;
@@ -303,6 +303,12 @@ impl fmt::Debug for LearnerEntry {
 impl LearnerEntry {
     /// Refuses every setting in `given` that this learner does not use.
     pub fn check(&self, given: &[Setting]) -> Result<()> {
+        if given.contains(&Setting::Comparisons) && given.contains(&Setting::Pairs) {
+            return Err(Error::InvalidConfig(
+                "--pairs does not apply with --comparisons: the given comparisons are used as they are, none are sampled"
+                    .into(),
+            ));
+        }
         match given.iter().find(|s| !self.settings.contains(s)) {
             None => Ok(()),
             Some(s) => {
@@ -405,6 +411,15 @@ where
 /// The first line the CLI prints after a fit.
 pub fn fitted_line(learner: &str, demos: &Demonstrations, seconds: f64) -> String {
     format!("fitted {learner} on {} demonstrations ({} frames) in {seconds:.2}s", demos.len(), demos.total_frames())
+}
+
+/// Refuses a `[pairs]` section other than the defaults when the comparisons are given (none
+/// are sampled then).
+pub fn refuse_pairs_with_comparisons(pairs: &PairSampler, data: &FitData<'_>) -> Result<()> {
+    if data.comparisons.is_some() {
+        refuse_unused(pairs, &PairSampler::default(), "pairs", "the comparisons are given, so none are sampled")?;
+    }
+    Ok(())
 }
 
 /// An error when `section` of the configuration differs from its default: keys the chosen mode

@@ -29,7 +29,7 @@ pub const LEARNER: &str = "d-rex";
 pub const ENTRY: LearnerEntry = LearnerEntry {
     name: LEARNER,
     aliases: &[],
-    about: "Baseline: D-REX, noise-injected behaviour-cloning rollouts in the grid world (see --grid-size)",
+    about: "Baseline: D-REX, noise-injected behaviour-cloning rollouts in the grid world (its side: --grid-size, config key grid_size)",
     settings: &[Setting::GridSize],
     resolve: resolve_toml::<DrexConfig>,
     fit: fit_entry,

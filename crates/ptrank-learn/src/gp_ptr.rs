@@ -17,8 +17,8 @@ use rand::Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::catalogue::{
-    FitData, Fitted, LearnedModel, LearnerEntry, Overrides, Resolve, Run, SavedModel, Setting, refuse_unused, resolve,
-    resolve_toml, to_toml,
+    FitData, Fitted, LearnedModel, LearnerEntry, Overrides, Resolve, Run, SavedModel, Setting,
+    refuse_pairs_with_comparisons, refuse_unused, resolve, resolve_toml, to_toml,
 };
 use crate::encoder::{Encoder, IdentityEncoder};
 use crate::model_file::{ArrayStore, Manifest, manifest};
@@ -101,6 +101,15 @@ impl AutoRule {
         let (gib, minutes) = Self::dense_cost(n, advi);
         let cap = ptrank_core::io::npz::max_array_bytes() as f64 / f64::from(1u32 << 30);
         gib <= self.max_gib.min(cap) && minutes <= self.max_minutes
+    }
+
+    /// Why `auto` chose the dense model for `n` unique states.
+    fn why_dense(&self, n: usize, advi: &AdviConfig) -> String {
+        let (gib, minutes) = Self::dense_cost(n, advi);
+        format!(
+            "{n} unique states need ≈ {gib:.2} GiB and ≈ {minutes:.1} min (reference machine), within [auto] max_gib = {} and max_minutes = {}",
+            self.max_gib, self.max_minutes
+        )
     }
 
     /// Why `auto` chose inducing points for `n` unique states.
@@ -317,6 +326,7 @@ impl Resolve for GpPtrConfig {
     /// `--inducing` switches to inducing points; `--max-iterations` sets the chosen mode's cap;
     /// `--batch` and `[inducing]` apply to inducing points only, `[advi]` to the dense fit only.
     fn apply(&mut self, o: &Overrides, data: &FitData<'_>) -> Result<()> {
+        refuse_pairs_with_comparisons(&self.pairs, data)?;
         if let Some(p) = o.pairs {
             if p == 0 {
                 return Err(Error::InvalidConfig("--pairs must be at least 1".into()));
@@ -407,6 +417,10 @@ fn fit_entry(text: Option<&str>, o: &Overrides, data: &FitData<'_>, seed: u64, r
             "note: fitted with {m} inducing points: {} (--inducing M to choose, raise the [auto] bounds, or inference = \"dense\")",
             config.auto.why_inducing(r.unique_states, &config.advi)
         )),
+        (Inference::Auto, None) => notes.push(format!(
+            "note: fitted the dense model: {} (--inducing M or inference = \"inducing\" to choose inducing points)",
+            config.auto.why_dense(r.unique_states, &config.advi)
+        )),
         (Inference::Dense, None) if !config.auto.dense_fits(r.unique_states, &config.advi) => notes.push(format!(
             "note: dense GP-PTR on {} unique states costs O(N³) per step and O(N²) memory (beyond what inference = \"auto\" would choose); --inducing M is linear",
             r.unique_states
@@ -414,7 +428,7 @@ fn fit_entry(text: Option<&str>, o: &Overrides, data: &FitData<'_>, seed: u64, r
         _ => {}
     }
     let mut summary = vec![format!(
-        "fitted gp-ptr on {} demonstrations: {} frames, {} unique states, {} comparisons; {} iterations ({}), ELBO {:.3}, length scale {:.3}, {:.2}s",
+        "fitted gp-ptr on {} demonstrations: {} frames, {} unique states, {} comparisons; {} iterations ({}), ELBO {:.3} (mean of the last 100 estimates), length scale {:.3}, {:.2}s",
         demos.len(),
         r.frames,
         r.unique_states,

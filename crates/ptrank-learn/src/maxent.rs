@@ -43,7 +43,7 @@ pub const LEARNER: &str = "gp-me-irl";
 pub const ENTRY: LearnerEntry = LearnerEntry {
     name: LEARNER,
     aliases: &[],
-    about: "Baseline: maximum-entropy IRL with a GP reward (grid-world states; see --grid-size)",
+    about: "Baseline: maximum-entropy IRL with a GP reward (grid-world states; the grid's side: --grid-size, config key grid_size)",
     settings: &[Setting::GridSize],
     resolve: resolve_toml::<GpMeIrlConfig>,
     fit: fit_entry,

@@ -282,7 +282,12 @@ pub const MAX_OBS_VALUES: usize = 1 << 28;
 /// Reads and checks a model folder's manifest and arrays.
 pub fn read_model(dir: &Path) -> Result<(Manifest, ArrayStore)> {
     if !dir.is_dir() {
-        return Err(Error::format(dir, "no such model folder"));
+        let why = if dir.exists() {
+            "is a file, not a model folder (a model is the folder `ptrank fit --out` writes)"
+        } else {
+            "no such model folder"
+        };
+        return Err(Error::format(dir, why));
     }
     let mpath = dir.join(MANIFEST);
     if !mpath.is_file() {

@@ -23,7 +23,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::catalogue::{
     FitData, Fitted, LearnedModel, LearnerEntry, Overrides, Resolve, Run, SavedModel, Setting, fitted_line,
-    refuse_unused, resolve, resolve_toml, to_toml, zero_variance,
+    refuse_pairs_with_comparisons, refuse_unused, resolve, resolve_toml, to_toml, zero_variance,
 };
 use crate::encoder::Encoder;
 use crate::model_file::{ArrayStore, MANIFEST, Manifest, WEIGHTS, manifest, to_json};
@@ -95,7 +95,8 @@ pub fn apply_training(t: &mut TrainConfig, o: &Overrides) {
     }
 }
 
-fn apply_pairs(p: &mut PairSampler, o: &Overrides) -> Result<()> {
+fn apply_pairs(p: &mut PairSampler, o: &Overrides, data: &FitData<'_>) -> Result<()> {
+    refuse_pairs_with_comparisons(p, data)?;
     if let Some(n) = o.pairs {
         if n == 0 {
             return Err(Error::InvalidConfig("--pairs must be at least 1".into()));
@@ -109,7 +110,7 @@ impl Resolve for MlPtrConfig {
     /// The observation shape picks the net: `[states]`/`[mlp]` are read on state vectors,
     /// `[images]`/`[vae]` (and `--image-size`) on images.
     fn apply(&mut self, o: &Overrides, data: &FitData<'_>) -> Result<()> {
-        apply_pairs(&mut self.pairs, o)?;
+        apply_pairs(&mut self.pairs, o, data)?;
         let d = MlPtrConfig::default();
         if is_image_shape(data.demos.obs_shape()) {
             let why = "the demonstrations are images, which train the conv encoder ([images], [vae])";
@@ -141,8 +142,8 @@ impl Resolve for MlPtrConfig {
 }
 
 impl Resolve for MlPtrVaeConfig {
-    fn apply(&mut self, o: &Overrides, _: &FitData<'_>) -> Result<()> {
-        apply_pairs(&mut self.pairs, o)?;
+    fn apply(&mut self, o: &Overrides, data: &FitData<'_>) -> Result<()> {
+        apply_pairs(&mut self.pairs, o, data)?;
         if let Some(s) = o.image_size {
             self.vae.image_size = s;
         }

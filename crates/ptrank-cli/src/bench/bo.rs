@@ -99,6 +99,9 @@ fn peer_config(grid: [usize; 3], steps: usize) -> BayesOptConfig {
 
 /// Runs `bench bo`.
 pub fn run(a: &BoBenchArgs) -> Result<()> {
+    if let Some(dir) = &a.out {
+        ptrank_core::io::check_output_dir(dir)?;
+    }
     let grid: [usize; 3] = match a.grid.as_slice() {
         &[x, y, z] if x > 0 && y > 0 && z > 0 => [x, y, z],
         _ => bail!("--grid {:?}: need three positive point counts, e.g. 21,21,13", a.grid),
@@ -128,7 +131,7 @@ pub fn run(a: &BoBenchArgs) -> Result<()> {
         })
         .collect();
     if let Some(dir) = &a.out {
-        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+        ptrank_core::io::claim_output_dir(dir)?;
         let mut text = String::from("x,y,z,reward\n");
         for (p, r) in &poses {
             text.push_str(&format!("{},{},{},{}\n", p[0], p[1], p[2], r));

@@ -9,8 +9,9 @@
 //!   instant the output path holds either the old folder or the new one; elsewhere (or on a file
 //!   system without exchange) two renames, with the old folder put back if the second fails.
 //! - **Files** ([`write_file_atomically`]) go to a temporary file renamed over the output; an
-//!   existing file keeps its permissions, a symbolic link is written through (the link stays), a
+//!   existing file keeps its permissions, a new one gets `File::create`'s, a symbolic link is written through (the link stays), a
 //!   FIFO or device is written to in place, and `-` is standard output.
+//! - [`claim_output_dir`] does the folder check for an output written file by file.
 //! - [`check_output_dir`], [`check_output_file`] and [`check_apart`] run the same checks before
 //!   long work starts, so a run is never thrown away at the end by a path it could not write.
 
@@ -234,8 +235,16 @@ pub fn write_file_atomically(path: &Path, write: impl FnOnce(&mut dyn Write) -> 
         }
     }
     let parent = parent_dir(&target);
-    let mut tmp =
-        tempfile::Builder::new().prefix(".ptrank-tmp-").tempfile_in(parent).map_err(|e| Error::io(parent, e))?;
+    let mut builder = tempfile::Builder::new();
+    builder.prefix(".ptrank-tmp-");
+    // A new file gets the mode `File::create` would give it (0o666 less the umask), not the
+    // temporary file's 0o600.
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        builder.permissions(std::fs::Permissions::from_mode(0o666));
+    }
+    let mut tmp = builder.tempfile_in(parent).map_err(|e| Error::io(parent, e))?;
     {
         let mut buf = std::io::BufWriter::new(tmp.as_file_mut());
         write(&mut buf)?;
@@ -261,6 +270,20 @@ fn resolve_link(path: &Path) -> Result<PathBuf> {
         }
     }
     Err(Error::format(path, "has too many levels of symbolic links"))
+}
+
+/// Makes `path` a folder ptrank owns for an output written file by file (benchmarks, whose
+/// files each go through [`write_file_atomically`]): refused like [`write_dir_atomically`]'s
+/// output unless nothing is there, an empty folder, or a folder ptrank wrote; created with its
+/// parents and given the [`MARKER`].
+pub fn claim_output_dir(path: &Path) -> Result<()> {
+    folder_in_the_way(path)?;
+    std::fs::create_dir_all(path).map_err(|e| Error::io(path, e))?;
+    let marker = path.join(MARKER);
+    if !marker.is_file() {
+        std::fs::write(&marker, marker_text()).map_err(|e| Error::io(&marker, e))?;
+    }
+    Ok(())
 }
 
 /// Builds a folder through `fill` in a temporary folder beside `path`, then moves it into

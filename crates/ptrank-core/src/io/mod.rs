@@ -23,8 +23,8 @@ use std::path::Path;
 use crate::{Demonstrations, Error, Result};
 
 pub use atomic::{
-    MARKER, STDOUT, check_apart, check_output_dir, check_output_file, wait_for_writes, write_dir_atomically,
-    write_file_atomically,
+    MARKER, STDOUT, check_apart, check_output_dir, check_output_file, claim_output_dir, wait_for_writes,
+    write_dir_atomically, write_file_atomically,
 };
 pub use rewards::{RewardRow, TruthRow, read_truth_csv, write_reward_csv};
 

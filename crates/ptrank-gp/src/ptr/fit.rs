@@ -297,7 +297,7 @@ pub(crate) fn stochastic_ascent(
     let final_params = if trace.len() >= schedule.window { last_avg } else { params };
     let full = checks.last().map(|c| format!(", full-data ELBO {:.3}", c.1)).unwrap_or_default();
     observer.finish(&format!(
-        "{} {} after {} iterations, ELBO {:.3}{full}",
+        "{} {} after {} iterations, last ELBO estimate {:.3}{full}",
         schedule.label,
         if converged { "converged" } else { "stopped" },
         trace.len(),
