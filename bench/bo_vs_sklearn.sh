@@ -27,9 +27,10 @@ ptrank=${PTRANK:-$here/../target/release/ptrank}
 "$py" -c "import sklearn" 2>/dev/null || { echo "$py: no scikit-learn; see the header of $0" >&2; exit 1; }
 export OPENBLAS_NUM_THREADS=$threads OMP_NUM_THREADS=$threads MKL_NUM_THREADS=$threads
 
+# ptrank's folder is its own (it refuses one holding files it did not write); the peer's beside it.
 mkdir -p "$out"
-"$ptrank" bench bo --out "$out" "$@" > "$out/ptrank.jsonl"
-"$py" "$here/sklearn_bo.py" --poses "$out/poses.csv" "$@" > "$out/sklearn.jsonl"
+"$ptrank" bench bo --out "$out/ptrank" "$@" > "$out/ptrank.jsonl"
+"$py" "$here/sklearn_bo.py" --poses "$out/ptrank/poses.csv" "$@" > "$out/sklearn.jsonl"
 "$py" - "$out/ptrank.jsonl" "$out/sklearn.jsonl" <<'EOF'
 import json, sys
 ours = [json.loads(l) for l in open(sys.argv[1])]

@@ -36,7 +36,7 @@ pub struct PyBayesOptUcb {
 #[pymethods]
 impl PyBayesOptUcb {
     #[new]
-    #[pyo3(signature = (lower, upper, *, seed = Seed(0), **settings))]
+    #[pyo3(signature = (lower, upper, *, seed = Seed(0), **settings), text_signature = "(lower, upper, *, seed=0, **settings)")]
     fn new(
         lower: &Bound<'_, PyAny>,
         upper: &Bound<'_, PyAny>,

@@ -139,7 +139,10 @@ pub fn load_demos(py: Python<'_>, path: PathBuf, color: bool) -> PyResult<PyDemo
 /// ``pairs`` in all (default 10 per frame), split evenly between demonstrations, two distinct
 /// frames of one demonstration each, later preferred.
 #[pyfunction]
-#[pyo3(signature = (lengths, pairs = None, seed = Seed(0), *, min_gap = 1, allow_ties = false, swapped = false, balanced = true))]
+#[pyo3(
+    signature = (lengths, pairs = None, seed = Seed(0), *, min_gap = 1, allow_ties = false, swapped = false, balanced = true),
+    text_signature = "(lengths, pairs=None, seed=0, *, min_gap=1, allow_ties=False, swapped=False, balanced=True)"
+)]
 #[allow(clippy::too_many_arguments)]
 pub fn sample_pairs<'py>(
     py: Python<'py>,

@@ -291,7 +291,10 @@ fn encoder_of(model: &PyRewardModel) -> PyResult<VaeEncoder> {
 /// The same demonstrations, learner, config and seed give the same model as ``ptrank fit``, bit
 /// for bit. Ctrl-C stops the fit and raises ``KeyboardInterrupt``.
 #[pyfunction]
-#[pyo3(signature = (demos, learner = "gp-ptr", *, seed = Seed(0), config = None, comparisons = None, progress = false, encoder = None, device = None))]
+#[pyo3(
+    signature = (demos, learner = "gp-ptr", *, seed = Seed(0), config = None, comparisons = None, progress = false, encoder = None, device = None),
+    text_signature = "(demos, learner=\"gp-ptr\", *, seed=0, config=None, comparisons=None, progress=False, encoder=None, device=None)"
+)]
 #[allow(clippy::too_many_arguments)]
 pub fn fit(
     py: Python<'_>,

@@ -4,13 +4,13 @@
 //! exploratory demonstrations (it searches before it finds the goal); GP-PTR learns a reward
 //! from the frame order alone; agreement with the true reward is printed and a figure drawn.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{Result, bail};
 use clap::Args;
 use ptrank_core::io::npz::write_npz;
-use ptrank_core::io::{check_output_dir, write_dir_atomically, write_file_atomically};
+use ptrank_core::io::{MARKER, check_output_dir, write_dir_atomically, write_file_atomically};
 use ptrank_core::metrics::{kendall_tau_b, spearman_rho};
 use ptrank_core::{Demonstrations, RewardLearner, RewardModel, Trajectory, UncertainReward, rng_from_seed};
 use ptrank_envs::GridWorld;
@@ -47,6 +47,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
     if args.count == 0 {
         bail!("--count must be at least 1");
     }
+    adopt_older_demo(&args.out)?;
     check_output_dir(&args.out)?;
     let start = Instant::now();
     let mut rng = rng_from_seed(args.seed);
@@ -140,5 +141,26 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         args.out.display(),
         start.elapsed().as_secs_f64()
     );
+    Ok(())
+}
+
+/// What `ptrank demo` writes. Its folder from before output folders carried the marker holds
+/// only these, with a model in `model/`: it is marked as ptrank's, so the demo replaces it.
+const DEMO_ENTRIES: [&str; 4] = ["demo.png", "demos.npz", "model", "cells.csv"];
+
+fn adopt_older_demo(out: &Path) -> Result<()> {
+    if out.join(MARKER).exists() || !out.join("model").join("model.json").is_file() {
+        return Ok(());
+    }
+    let entries = std::fs::read_dir(out).map_err(|e| ptrank_core::Error::io(out, e))?;
+    for entry in entries {
+        let name = entry.map_err(|e| ptrank_core::Error::io(out, e))?.file_name();
+        if !DEMO_ENTRIES.iter().any(|d| name == *d) {
+            return Ok(());
+        }
+    }
+    let marker = out.join(MARKER);
+    std::fs::write(&marker, "This folder was written by an older ptrank demo; ptrank may replace it.\n")
+        .map_err(|e| ptrank_core::Error::io(&marker, e))?;
     Ok(())
 }

@@ -202,12 +202,15 @@ pub fn run(args: &FitArgs) -> Result<()> {
     let data =
         FitData { demos: &demos, comparisons: comparisons.as_ref(), encoder: encoder.as_ref(), color: args.color };
     let overrides = args.overrides();
-    // With the flags; on an error, the file alone, so that the file's own errors name it (a
-    // file whose `[inducing]` section needs `--inducing M` is fine with the flag).
+    // With the flags; on an error that the file alone gives too, the file is named (a file
+    // whose `[inducing]` section needs `--inducing M` is fine with the flag, and a flag's own
+    // error is not the file's).
     if let Err(e) = (entry.resolve)(config.as_deref(), &overrides, &data) {
-        if let (Some(text), Some(path)) = (&config, &args.config) {
-            (entry.resolve)(Some(text), &Overrides::default(), &data)
-                .map_err(|e| anyhow::anyhow!("{}: invalid config: {}", path.display(), config_message(&e)))?;
+        if let (Some(text), Some(path)) = (&config, &args.config)
+            && let Err(alone) = (entry.resolve)(Some(text), &Overrides::default(), &data)
+            && alone.to_string() == e.to_string()
+        {
+            bail!("{}: invalid config: {}", path.display(), config_message(&alone));
         }
         return Err(e.into());
     }

@@ -134,6 +134,21 @@ fn given_comparisons_are_used_and_checked() {
     let out =
         ptrank(&["fit", "--demos", s(&demos), "--comparisons", s(&good), "--config", s(&cfg), "--out", s(&out_dir)]);
     assert_refused(&out, "pairs.toml: invalid config: the [pairs] settings are not used", &out_dir);
+    // A learner that takes --pairs but not --comparisons is told the latter.
+    let out = ptrank(&[
+        "fit",
+        "--learner",
+        "gp-ptr-vae",
+        "--demos",
+        s(&demos),
+        "--comparisons",
+        s(&good),
+        "--pairs",
+        "10",
+        "--out",
+        s(&out_dir),
+    ]);
+    assert_refused(&out, "--comparisons does not apply to gp-ptr-vae", &out_dir);
 }
 
 #[cfg(unix)]
@@ -363,6 +378,10 @@ fn demo_runs_and_writes_its_figure() {
     for name in ["weights.safetensors", "config.toml"] {
         assert_eq!(std::fs::read(out_dir.join("model").join(name)).unwrap(), std::fs::read(refit.join(name)).unwrap());
     }
+    // A demo folder from before output folders carried the marker is still the demo's.
+    std::fs::remove_file(out_dir.join(".ptrank")).unwrap();
+    let out = ptrank(&["demo", "--size", "6", "--count", "3", "--out", s(&out_dir)]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     // A folder of the user's own is refused and left as it was.
     let own = dir.path().join("own");
     std::fs::create_dir_all(&own).unwrap();
@@ -415,6 +434,12 @@ fn inducing_points_on_request_and_automatically_beyond_the_auto_bounds() {
     std::fs::write(&sec, "[inducing]\nlearning_rate = 0.01\n").unwrap();
     let (stdout, _) = fit(&["--config", s(&sec), "--inducing", "16"], "asked");
     assert!(stdout.contains("inducing points: 16"), "{stdout}");
+    // A flag's own error is not blamed on the file.
+    let out = dir.path().join("zero");
+    let o =
+        ptrank(&["fit", "--demos", s(&big), "--config", s(&sec), "--inducing", "16", "--pairs", "0", "--out", s(&out)]);
+    assert_refused(&o, "--pairs must be at least 1", &out);
+    assert!(!String::from_utf8_lossy(&o.stderr).contains("inducing.toml"), "{}", String::from_utf8_lossy(&o.stderr));
     let (_, stderr) = fit(&["--config", s(&cfg)], "auto");
     assert!(
         stderr.contains("inducing points: dense on 300 unique states would need") && stderr.contains("max_gib = 0.001"),

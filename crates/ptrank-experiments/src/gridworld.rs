@@ -681,10 +681,12 @@ pub fn sweep_table(rows: &[SweepRow], x_name: &str) -> String {
         s.push_str(&format!(" {} |", m.name()));
     }
     s.push_str(&format!("\n|---|{}\n", "---|".repeat(methods.len())));
-    for p in 0..points {
-        let x = curves.values().find_map(|c| c.get(p).map(|v| v.0)).unwrap_or(f64::NAN);
-        // Counts as integers; mean lengths with one decimal.
-        if x.fract() == 0.0 {
+    let xs: Vec<f64> =
+        (0..points).map(|p| curves.values().find_map(|c| c.get(p).map(|v| v.0)).unwrap_or(f64::NAN)).collect();
+    // Counts as integers; mean lengths with one decimal (decided for the whole column).
+    let integral = xs.iter().all(|x| x.fract() == 0.0);
+    for (p, &x) in xs.iter().enumerate() {
+        if integral {
             s.push_str(&format!("| {x:.0} |"));
         } else {
             s.push_str(&format!("| {x:.1} |"));

@@ -303,13 +303,14 @@ impl fmt::Debug for LearnerEntry {
 impl LearnerEntry {
     /// Refuses every setting in `given` that this learner does not use.
     pub fn check(&self, given: &[Setting]) -> Result<()> {
-        if given.contains(&Setting::Comparisons) && given.contains(&Setting::Pairs) {
-            return Err(Error::InvalidConfig(
-                "--pairs does not apply with --comparisons: the given comparisons are used as they are, none are sampled"
-                    .into(),
-            ));
-        }
         match given.iter().find(|s| !self.settings.contains(s)) {
+            // Both used by this learner, but not together.
+            None if given.contains(&Setting::Comparisons) && given.contains(&Setting::Pairs) => {
+                Err(Error::InvalidConfig(
+                    "--pairs does not apply with --comparisons: the given comparisons are used as they are, none are sampled"
+                        .into(),
+                ))
+            }
             None => Ok(()),
             Some(s) => {
                 let takes = if self.settings.is_empty() {

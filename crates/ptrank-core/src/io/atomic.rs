@@ -238,9 +238,9 @@ pub fn write_file_atomically(path: &Path, write: impl FnOnce(&mut dyn Write) -> 
     let mut builder = tempfile::Builder::new();
     builder.prefix(".ptrank-tmp-");
     // A new file gets the mode `File::create` would give it (0o666 less the umask), not the
-    // temporary file's 0o600.
+    // temporary file's 0o600; a replacement stays 0o600 until it takes the old file's mode.
     #[cfg(unix)]
-    {
+    if existing.is_none() {
         use std::os::unix::fs::PermissionsExt;
         builder.permissions(std::fs::Permissions::from_mode(0o666));
     }
