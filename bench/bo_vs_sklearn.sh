@@ -4,8 +4,8 @@
 #
 #   bench/bo_vs_sklearn.sh OUTDIR [ARGS...]     (ARGS go to both sides: --n, --steps, --grid, --repeats)
 #
-# 1. `ptrank bench bo --out OUTDIR` times a step (refit on n poses + UCB argmax over the lattice)
-#    at each n and a whole loop, and writes the poses it used (OUTDIR/poses.csv);
+# 1. `ptrank bench bo --out OUTDIR/ptrank` times a step (refit on n poses + UCB argmax over the
+#    lattice) at each n and a whole loop, and writes the poses it used (OUTDIR/ptrank/poses.csv);
 # 2. bench/sklearn_bo.py does the same work with GaussianProcessRegressor on those poses;
 # 3. prints a markdown table with the ratios (scikit-learn time / ptrank time).
 #

@@ -145,22 +145,34 @@ pub fn run(args: &DemoArgs) -> Result<()> {
 }
 
 /// What `ptrank demo` writes. Its folder from before output folders carried the marker holds
-/// only these, with a model in `model/`: it is marked as ptrank's, so the demo replaces it.
+/// exactly these (`model` a folder with a model in it, the rest files): it is marked as
+/// ptrank's, so the demo replaces it. Anything else, a link included, is left to the usual check.
 const DEMO_ENTRIES: [&str; 4] = ["demo.png", "demos.npz", "model", "cells.csv"];
 
 fn adopt_older_demo(out: &Path) -> Result<()> {
-    if out.join(MARKER).exists() || !out.join("model").join("model.json").is_file() {
+    let is_dir = std::fs::symlink_metadata(out).is_ok_and(|m| m.file_type().is_dir());
+    if !is_dir || out.join(MARKER).exists() {
         return Ok(());
     }
-    let entries = std::fs::read_dir(out).map_err(|e| ptrank_core::Error::io(out, e))?;
-    for entry in entries {
-        let name = entry.map_err(|e| ptrank_core::Error::io(out, e))?.file_name();
-        if !DEMO_ENTRIES.iter().any(|d| name == *d) {
+    let mut found = 0;
+    for entry in std::fs::read_dir(out).map_err(|e| ptrank_core::Error::io(out, e))? {
+        let entry = entry.map_err(|e| ptrank_core::Error::io(out, e))?;
+        let kind = entry.file_type().map_err(|e| ptrank_core::Error::io(&entry.path(), e))?;
+        let name = entry.file_name();
+        let expected = match DEMO_ENTRIES.iter().find(|d| name == **d) {
+            Some(&"model") => kind.is_dir() && entry.path().join("model.json").is_file(),
+            Some(_) => kind.is_file(),
+            None => false,
+        };
+        if !expected {
             return Ok(());
         }
+        found += 1;
     }
-    let marker = out.join(MARKER);
-    std::fs::write(&marker, "This folder was written by an older ptrank demo; ptrank may replace it.\n")
-        .map_err(|e| ptrank_core::Error::io(&marker, e))?;
+    if found == DEMO_ENTRIES.len() {
+        let marker = out.join(MARKER);
+        std::fs::write(&marker, "This folder was written by an older ptrank demo; ptrank may replace it.\n")
+            .map_err(|e| ptrank_core::Error::io(&marker, e))?;
+    }
     Ok(())
 }

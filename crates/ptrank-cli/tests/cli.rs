@@ -382,7 +382,8 @@ fn demo_runs_and_writes_its_figure() {
     std::fs::remove_file(out_dir.join(".ptrank")).unwrap();
     let out = ptrank(&["demo", "--size", "6", "--count", "3", "--out", s(&out_dir)]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    // A folder of the user's own is refused and left as it was.
+    // A folder of the user's own is refused and left as it was, also one holding a model
+    // ptrank fitted (a model folder is not a demo's folder).
     let own = dir.path().join("own");
     std::fs::create_dir_all(&own).unwrap();
     std::fs::write(own.join("cells.csv"), "mine").unwrap();
@@ -390,6 +391,10 @@ fn demo_runs_and_writes_its_figure() {
     assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("ptrank did not write"));
     assert_eq!(std::fs::read_to_string(own.join("cells.csv")).unwrap(), "mine");
     assert_eq!(std::fs::read_dir(&own).unwrap().count(), 1);
+    std::fs::rename(&refit, own.join("model")).unwrap();
+    let out = ptrank(&["demo", "--size", "6", "--count", "3", "--out", s(&own)]);
+    assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("ptrank did not write"));
+    assert!(own.join("model").join("model.json").is_file() && !own.join(".ptrank").exists());
 }
 
 #[test]
