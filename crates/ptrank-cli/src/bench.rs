@@ -269,23 +269,21 @@ fn run_inducing(args: &InducingBenchArgs) -> Result<()> {
     let x = demos.stacked_obs();
     let mean = ptrank_core::RewardModel::reward_batch(&model, x.view())?;
     let rho_truth = spearman_rho(mean.as_slice().unwrap_or(&[]), &truth);
-    let (dense_fit_s, rho_dense, dense_elbo, dense_l) = if args.compare_dense {
+    let (dense_fit_s, rho_dense, dense_elbo, dense_l, dense_csv) = if args.compare_dense {
         let dense_cfg = GpPtrConfig { inference: ptrank_learn::gp_ptr::Inference::Dense, ..GpPtrConfig::default() };
         let t = Instant::now();
         let dense =
             dense_cfg.fit_comparisons(&demos, &comparisons, &mut rng_from_seed(args.seed), &mut ptrank_core::Silent)?;
         let s = t.elapsed().as_secs_f64();
         let dm = ptrank_core::RewardModel::reward_batch(&dense, x.view())?;
-        claim_output_dir(&args.out)?;
         let mut out = String::from("reward\n");
         for v in &dm {
             out.push_str(&format!("{v}\n"));
         }
-        write_text(&args.out.join("dense_rewards.csv"), &out)?;
         let rho = spearman_rho(mean.as_slice().unwrap_or(&[]), dm.as_slice().unwrap_or(&[]));
-        (Some(s), rho, Some(dense.report().final_elbo), Some(dense.report().lengthscale))
+        (Some(s), rho, Some(dense.report().final_elbo), Some(dense.report().lengthscale), Some(out))
     } else {
-        (None, None, None, None)
+        (None, None, None, None, None)
     };
     let r = model.report();
     // The stochastic fit's objective leaves out the hyperparameter entropies' constants; the
@@ -323,6 +321,9 @@ fn run_inducing(args: &InducingBenchArgs) -> Result<()> {
         dense_lengthscale: dense_l,
     };
     claim_output_dir(&args.out)?;
+    if let Some(text) = &dense_csv {
+        write_text(&args.out.join("dense_rewards.csv"), text)?;
+    }
     let mut out = String::from("reward\n");
     for v in &mean {
         out.push_str(&format!("{v}\n"));
@@ -424,7 +425,6 @@ fn write_text(path: &Path, text: &str) -> Result<()> {
 }
 
 fn run_gp_ptr(args: &GpPtrBenchArgs) -> Result<()> {
-    check_output_dir(&args.out)?;
     let mut rng = rng_from_seed(args.seed);
     let demos = synthetic_exploratory(args.n, args.demos, &mut rng)?;
     let sampler = PairSampler { count: Some(args.pairs_per_state * args.n), ..PairSampler::default() };

@@ -684,13 +684,9 @@ pub fn sweep_table(rows: &[SweepRow], x_name: &str) -> String {
     let xs: Vec<f64> =
         (0..points).map(|p| curves.values().find_map(|c| c.get(p).map(|v| v.0)).unwrap_or(f64::NAN)).collect();
     // Counts as integers; mean lengths with one decimal (decided for the whole column).
-    let integral = xs.iter().all(|x| x.fract() == 0.0);
+    let decimals = if xs.iter().all(|x| x.fract() == 0.0) { 0 } else { 1 };
     for (p, &x) in xs.iter().enumerate() {
-        if integral {
-            s.push_str(&format!("| {x:.0} |"));
-        } else {
-            s.push_str(&format!("| {x:.1} |"));
-        }
+        s.push_str(&format!("| {x:.decimals$} |"));
         for m in &methods {
             match curves[m].get(p) {
                 Some((_, y, se)) => s.push_str(&format!(" {y:.2} ± {se:.2} |")),

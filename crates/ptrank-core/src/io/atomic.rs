@@ -9,8 +9,9 @@
 //!   instant the output path holds either the old folder or the new one; elsewhere (or on a file
 //!   system without exchange) two renames, with the old folder put back if the second fails.
 //! - **Files** ([`write_file_atomically`]) go to a temporary file renamed over the output; an
-//!   existing file keeps its permissions, a new one gets `File::create`'s, a symbolic link is written through (the link stays), a
-//!   FIFO or device is written to in place, and `-` is standard output.
+//!   existing file keeps its permissions, a new one gets `File::create`'s, a symbolic link is
+//!   written through (the link stays), a FIFO or device is written to in place, and `-` is
+//!   standard output.
 //! - [`claim_output_dir`] does the folder check for an output written file by file.
 //! - [`check_output_dir`], [`check_output_file`] and [`check_apart`] run the same checks before
 //!   long work starts, so a run is never thrown away at the end by a path it could not write.
