@@ -118,3 +118,15 @@ impl<'a, 'py> FromPyObject<'a, 'py> for Seed {
         })
     }
 }
+
+/// A count argument such as `pairs` or `min_gap`: an integer from 0 up, refused with
+/// `InvalidInputError` naming the argument instead of PyO3's bare `OverflowError` or `TypeError`.
+pub fn count(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<usize> {
+    // Any integer (NumPy's too, through `__index__`), but not `bool`: `pairs=True` is a
+    // mistake, not 1.
+    let value = if obj.is_instance_of::<pyo3::types::PyBool>() { None } else { obj.extract::<usize>().ok() };
+    value.ok_or_else(|| {
+        let shown = obj.repr().map(|r| r.to_string()).unwrap_or_else(|_| "a value without a repr".into());
+        invalid(format!("{name} must be a non-negative integer, got {shown}"))
+    })
+}

@@ -10,7 +10,7 @@ use ptrank_core::{Demonstrations, PairSampler, Trajectory, rng_from_seed};
 use pyo3::prelude::*;
 use pyo3::types::PyTuple;
 
-use crate::arrays::{Seed, f32_array, flatten_rows, i64_array, shape_rows};
+use crate::arrays::{Seed, count, f32_array, flatten_rows, i64_array, shape_rows};
 use crate::errors::{IntoPy, guard, invalid};
 
 /// Demonstrations: sequences of observations, each with at least two frames, all of one
@@ -140,16 +140,16 @@ pub fn load_demos(py: Python<'_>, path: PathBuf, color: bool) -> PyResult<PyDemo
 /// frames of one demonstration each, later preferred.
 #[pyfunction]
 #[pyo3(
-    signature = (lengths, pairs = None, seed = Seed(0), *, min_gap = 1, allow_ties = false, swapped = false, balanced = true),
+    signature = (lengths, pairs = None, seed = Seed(0), *, min_gap = None, allow_ties = false, swapped = false, balanced = true),
     text_signature = "(lengths, pairs=None, seed=0, *, min_gap=1, allow_ties=False, swapped=False, balanced=True)"
 )]
 #[allow(clippy::too_many_arguments)]
 pub fn sample_pairs<'py>(
     py: Python<'py>,
     lengths: &Bound<'py, PyAny>,
-    pairs: Option<usize>,
+    pairs: Option<&Bound<'py, PyAny>>,
     seed: Seed,
-    min_gap: usize,
+    min_gap: Option<&Bound<'py, PyAny>>,
     allow_ties: bool,
     swapped: bool,
     balanced: bool,
@@ -173,6 +173,8 @@ pub fn sample_pairs<'py>(
             out
         }
     };
+    let pairs = pairs.map(|p| count(p, "pairs")).transpose()?;
+    let min_gap = min_gap.map_or(Ok(1), |g| count(g, "min_gap"))?;
     let sampler = PairSampler { count: pairs, min_gap, allow_ties, swapped, balanced, ..PairSampler::default() };
     let list = py.detach(|| guard(|| sampler.sample_lengths(&lengths, &mut rng_from_seed(seed.0)).py()))?;
     let mut out = Array2::<i64>::zeros((list.len(), 4));

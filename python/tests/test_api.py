@@ -193,6 +193,13 @@ def test_sample_pairs() -> None:
         ptrank.sample_pairs([5, 1])
     with pytest.raises(ValueError, match="comparisons asked for"):
         ptrank.sample_pairs([5], pairs=10**12)
+    for bad in (-5, 2.0, True, "3"):
+        with pytest.raises(ptrank.InvalidInputError, match=f"pairs must be a non-negative integer, got {bad!r}"):
+            ptrank.sample_pairs([5, 9], pairs=bad)
+    with pytest.raises(ptrank.InvalidInputError, match="min_gap must be a non-negative integer, got -1"):
+        ptrank.sample_pairs([5, 9], min_gap=-1)
+    # NumPy integers are integers.
+    np.testing.assert_array_equal(ptrank.sample_pairs([5, 9], pairs=np.int64(40), seed=2, min_gap=np.uint8(1)), p)
 
 
 def test_rank_metrics_match_closed_forms() -> None:

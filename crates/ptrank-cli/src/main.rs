@@ -69,19 +69,13 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     // Training steps free and re-allocate ≈ 1 GiB each; keep it instead of re-faulting it.
     ptrank_nn::memory::keep_freed_memory();
-    let result = match &cli.command {
-        Command::Fit(a) => fit::run(a),
-        Command::Predict(a) => predict::run(a),
-        Command::Evaluate(a) => evaluate::run(a),
-        Command::Saliency(a) => saliency::run(a),
-        Command::Rate(a) => rate::run(a),
-        Command::Simulate(c) => simulate::run(c),
-        Command::TrainPolicy(a) => policy::train(a),
-        Command::EvaluatePolicy(a) => policy::evaluate(a),
-        Command::Scan(a) => scan::run(a),
-        Command::Demo(a) => demo::run(a),
-        Command::Reproduce(r) => reproduce::run(r),
-        Command::Bench(b) => bench::run(b),
+    quiet_on_closed_stdout();
+    let result = match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| run(&cli.command))) {
+        Ok(result) => result,
+        // A `println!` to a closed pipe; what was being written was dropped (its temporary copy
+        // removed) on the way here.
+        Err(payload) if closed_stdout(payload.as_ref()) => return ExitCode::from(141),
+        Err(payload) => std::panic::resume_unwind(payload),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -95,6 +89,44 @@ fn main() -> ExitCode {
             ExitCode::FAILURE
         }
     }
+}
+
+fn run(command: &Command) -> anyhow::Result<()> {
+    match command {
+        Command::Fit(a) => fit::run(a),
+        Command::Predict(a) => predict::run(a),
+        Command::Evaluate(a) => evaluate::run(a),
+        Command::Saliency(a) => saliency::run(a),
+        Command::Rate(a) => rate::run(a),
+        Command::Simulate(c) => simulate::run(c),
+        Command::TrainPolicy(a) => policy::train(a),
+        Command::EvaluatePolicy(a) => policy::evaluate(a),
+        Command::Scan(a) => scan::run(a),
+        Command::Demo(a) => demo::run(a),
+        Command::Reproduce(r) => reproduce::run(r),
+        Command::Bench(b) => bench::run(b),
+    }
+}
+
+/// Whether a panic's payload is `println!`'s on a stdout whose reader has gone.
+fn closed_stdout(payload: &(dyn std::any::Any + Send)) -> bool {
+    let msg = payload
+        .downcast_ref::<String>()
+        .map(String::as_str)
+        .or_else(|| payload.downcast_ref::<&str>().copied())
+        .unwrap_or("");
+    msg.starts_with("failed printing to stdout") && msg.contains("Broken pipe")
+}
+
+/// `println!` panics when stdout is a closed pipe; say nothing for that panic (`main` turns it
+/// into the quiet exit of a closed pipe) and keep the default report for every other.
+fn quiet_on_closed_stdout() {
+    let report = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        if !closed_stdout(info.payload()) {
+            report(info);
+        }
+    }));
 }
 
 /// Whether `e` comes from writing to a pipe whose reader has closed it.

@@ -168,6 +168,20 @@ fn a_closed_pipe_ends_the_output_quietly() {
         .unwrap();
     assert_eq!(out.status.code(), Some(141), "{}", String::from_utf8_lossy(&out.stderr));
     assert!(out.stderr.is_empty(), "{}", String::from_utf8_lossy(&out.stderr));
+    // The summary lines of `fit` (printed once the model is written) end the same way, without
+    // a panic's report.
+    let (reader, writer) = std::io::pipe().unwrap();
+    drop(reader);
+    let again = dir.path().join("again");
+    let out = Command::new(env!("CARGO_BIN_EXE_ptrank"))
+        .args(["fit", "--demos", s(&demos), "--iterations", "50", "--out", s(&again)])
+        .stdout(writer)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(141), "{stderr}");
+    assert!(!stderr.contains("panicked") && !stderr.contains("error"), "{stderr}");
+    assert!(again.join("model.json").is_file());
 }
 
 #[test]
