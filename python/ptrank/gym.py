@@ -15,6 +15,7 @@ from typing import Any, SupportsFloat
 
 import gymnasium
 import numpy as np
+from gymnasium.utils import RecordConstructorArgs
 
 from ._errors import InvalidInputError
 from ._ptrank import RewardModel
@@ -26,22 +27,31 @@ _OLD_TIMINGS = {"next": "s_next", "current": "s_t"}
 
 
 def _timing(timing: str) -> str:
+    if not isinstance(timing, str):
+        raise InvalidInputError(f"timing must be one of {_TIMINGS}, not {timing!r}")
     timing = _OLD_TIMINGS.get(timing, timing)
     if timing not in _TIMINGS:
         raise InvalidInputError(f"timing must be one of {_TIMINGS}, not {timing!r}")
     return timing
 
 
-def _check_space(space: Any, model: RewardModel) -> None:
+def _check_space(space: Any, model: RewardModel, whose: str = "environment's") -> None:
+    """Refuses observation spaces the model cannot score, before the first step."""
     shape = getattr(space, "shape", None)
-    if shape is not None and tuple(shape) != tuple(model.obs_shape):
+    if shape is None:
+        # Dict, Tuple, Sequence, Graph, Text: no array shape to score.
         raise InvalidInputError(
-            f"the environment's observations have shape {tuple(shape)} but the {model.learner} model "
+            f"the {whose} observation space is a {type(space).__name__}, not an array space; "
+            "flatten it first (gymnasium.wrappers.FlattenObservation)"
+        )
+    if tuple(shape) != tuple(model.obs_shape):
+        raise InvalidInputError(
+            f"the {whose} observations have shape {tuple(shape)} but the {model.learner} model "
             f"expects {tuple(model.obs_shape)}"
         )
 
 
-class LearnedReward(gymnasium.Wrapper):
+class LearnedReward(gymnasium.Wrapper, RecordConstructorArgs):
     """Replaces the reward of ``step`` with the learned reward (``info["true_reward"]`` keeps the
     environment's own).
 
@@ -57,7 +67,10 @@ class LearnedReward(gymnasium.Wrapper):
     """
 
     def __init__(self, env: gymnasium.Env, model: RewardModel, *, timing: str = "s_next") -> None:
-        super().__init__(env)
+        # Recorded so that ``env.spec.make()`` (and gymnasium's ``check_env``) rebuild the wrapper;
+        # not deep-copied: the rebuilt wrapper shares the (read-only) model.
+        RecordConstructorArgs.__init__(self, model=model, timing=timing, _disable_deepcopy=True)
+        gymnasium.Wrapper.__init__(self, env)
         if not isinstance(model, RewardModel):
             raise InvalidInputError(f"model must be a ptrank.RewardModel, not {type(model).__name__}")
         timing = _timing(timing)
@@ -68,7 +81,8 @@ class LearnedReward(gymnasium.Wrapper):
 
     def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
         obs, info = self.env.reset(**kwargs)
-        self._last_obs = obs
+        # A copy: an environment may write its next observation into the same buffer.
+        self._last_obs = np.array(obs, copy=True)
         return obs, info
 
     def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
@@ -76,7 +90,7 @@ class LearnedReward(gymnasium.Wrapper):
         scored = obs if self.timing == "s_next" else self._last_obs
         if scored is None:
             raise InvalidInputError("step() before reset(): call reset() first")
-        self._last_obs = obs
+        self._last_obs = np.array(obs, copy=True)
         info = dict(info)
         info["true_reward"] = float(reward)
         # A batch of one: the same arithmetic as LearnedRewardVecEnv's batched predict.

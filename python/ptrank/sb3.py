@@ -18,7 +18,7 @@ from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
 from ._errors import InvalidInputError
 from ._ptrank import RewardModel
-from .gym import _timing
+from .gym import _check_space, _timing
 
 __all__ = ["LearnedRewardVecEnv"]
 
@@ -33,12 +33,12 @@ class LearnedRewardVecEnv(VecEnvWrapper):
     def __init__(self, venv: VecEnv, model: RewardModel, *, timing: str = "s_next") -> None:
         if not isinstance(model, RewardModel):
             raise InvalidInputError(f"model must be a ptrank.RewardModel, not {type(model).__name__}")
-        shape = getattr(venv.observation_space, "shape", None)
-        if shape is not None and tuple(shape) != tuple(model.obs_shape):
+        if not isinstance(venv, VecEnv):
             raise InvalidInputError(
-                f"the environments' observations have shape {tuple(shape)} but the {model.learner} model "
-                f"expects {tuple(model.obs_shape)}"
+                f"venv must be a Stable-Baselines3 VecEnv (make_vec_env, DummyVecEnv), not "
+                f"{type(venv).__name__}; for one gymnasium environment use ptrank.gym.LearnedReward"
             )
+        _check_space(venv.observation_space, model, "environments'")
         timing = _timing(timing)
         super().__init__(venv)
         self.model = model

@@ -52,6 +52,65 @@ def test_learned_reward_scores_the_next_observation_and_keeps_the_true_reward() 
         assert r == model(after[None])[0]
 
 
+class InPlace(gymnasium.Env):
+    """Writes every observation into one buffer, as some simulators do."""
+
+    observation_space = gymnasium.spaces.Box(-100.0, 100.0, shape=(1,), dtype=np.float32)
+    action_space = gymnasium.spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
+
+    def __init__(self) -> None:
+        self.buf = np.zeros(1, dtype=np.float32)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.buf[:] = 0.0
+        return self.buf, {}
+
+    def step(self, action):
+        self.buf += 1.0
+        return self.buf, 0.0, False, False, {}
+
+
+def line_model() -> ptrank.RewardModel:
+    return ptrank.fit([np.linspace(0, 4, 10)[:, None]], config={"advi": {"max_iterations": 100}})
+
+
+def test_s_t_scores_the_observation_before_the_step_when_the_env_reuses_its_buffer() -> None:
+    from ptrank.gym import LearnedReward
+
+    model = line_model()
+    env = LearnedReward(InPlace(), model, timing="s_t")
+    env.reset(seed=0)
+    for t in range(3):
+        _, r, *_ = env.step(np.zeros(1, dtype=np.float32))
+        assert r == model(np.array([[float(t)]], dtype=np.float32))[0]
+    assert model(np.array([[0.0]]))[0] != model(np.array([[1.0]]))[0]  # the check can tell them apart
+
+
+def test_learned_reward_passes_gymnasiums_env_checker_and_rebuilds_from_its_spec() -> None:
+    from gymnasium.utils.env_checker import check_env
+
+    from ptrank.gym import LearnedReward
+
+    model = pendulum_model()
+    wrapped = LearnedReward(gymnasium.make("Pendulum-v1"), model, timing="s_t")
+    check_env(wrapped, skip_render_check=True)
+    again = wrapped.spec.make()
+    assert isinstance(again, LearnedReward) and again.timing == "s_t" and again.model is model
+
+
+def test_wrappers_refuse_spaces_and_arguments_they_cannot_use() -> None:
+    from ptrank.gym import LearnedReward
+
+    class DictEnv(InPlace):
+        observation_space = gymnasium.spaces.Dict({"x": InPlace.observation_space})
+
+    with pytest.raises(ptrank.InvalidInputError, match="observation space is a Dict.*FlattenObservation"):
+        LearnedReward(DictEnv(), line_model())
+    with pytest.raises(ptrank.InvalidInputError, match="timing must be one of"):
+        LearnedReward(InPlace(), line_model(), timing=["s_t"])
+
+
 def test_wrappers_refuse_a_model_of_another_shape() -> None:
     from ptrank.gym import LearnedReward
 
@@ -69,6 +128,8 @@ def test_sb3_vec_env_scores_a_batch_and_terminal_observations() -> None:
     from ptrank.sb3 import LearnedRewardVecEnv
 
     model = pendulum_model()
+    with pytest.raises(ptrank.InvalidInputError, match="venv must be a Stable-Baselines3 VecEnv"):
+        LearnedRewardVecEnv(gymnasium.make("Pendulum-v1"), model)
     venv = LearnedRewardVecEnv(make_vec_env("Pendulum-v1", n_envs=2, seed=0), model)
     venv.reset()
     for _ in range(210):  # past Pendulum's 200-step limit: one reset per environment
