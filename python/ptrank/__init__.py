@@ -18,8 +18,6 @@ from __future__ import annotations
 
 from typing import Any, Iterable
 
-import numpy as np
-
 from ._errors import FileError, FitError, InvalidInputError, MissingFileError, PtrankError
 from ._ptrank import (
     BayesOptUcb,
@@ -59,9 +57,12 @@ __all__ = [
 def from_imitation(trajectories: Iterable[Any]) -> Demonstrations:
     """Demonstrations from imitation's ``Trajectory`` objects (or anything with an ``.obs`` array).
 
-    imitation is not needed: any object whose ``obs`` is an array ``[T, *obs_shape]`` works
-    (imitation stores ``T = steps + 1`` observations, the last one after the final action).
+    imitation is not needed: any object whose ``obs`` is an array ``[T, *obs_shape]`` of float32,
+    float64 or uint8 works, as for :class:`Demonstrations` (imitation stores ``T = steps + 1``
+    observations, the last one after the final action).
     """
+    if hasattr(trajectories, "obs"):
+        raise InvalidInputError("from_imitation takes a list of trajectories; wrap a single one in a list")
     arrays = []
     for i, t in enumerate(trajectories):
         obs = getattr(t, "obs", None)
@@ -69,7 +70,7 @@ def from_imitation(trajectories: Iterable[Any]) -> Demonstrations:
             raise InvalidInputError(f"trajectory {i}: has no .obs array (expected imitation's Trajectory or any object with .obs)")
         if type(obs).__name__ == "DictObs" or isinstance(obs, dict):
             raise InvalidInputError(f"trajectory {i}: dictionary observations are not supported; give one array per trajectory")
-        arrays.append(np.asarray(obs))
+        arrays.append(obs)  # read (and refused, naming "demonstration {i}") by Demonstrations
     if not arrays:
         raise InvalidInputError("no trajectories were given")
     return Demonstrations(arrays)

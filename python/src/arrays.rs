@@ -3,16 +3,25 @@
 
 use ndarray::{Array2, ArrayD, IxDyn};
 use numpy::{PyArrayDescrMethods, PyArrayDyn, PyArrayMethods, PyUntypedArray, PyUntypedArrayMethods};
+use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 
 use crate::errors::invalid;
 
-/// `obj` as a NumPy array (`numpy.asarray` for lists and other array-likes).
-pub fn as_array<'py>(obj: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyUntypedArray>> {
+/// `obj` as a NumPy array (`numpy.asarray` for lists and other array-likes); a ragged or otherwise
+/// unreadable one is an `InvalidInputError` naming `what`.
+pub fn as_array<'py>(obj: &Bound<'py, PyAny>, what: &str) -> PyResult<Bound<'py, PyUntypedArray>> {
     if let Ok(a) = obj.cast::<PyUntypedArray>() {
         return Ok(a.clone());
     }
-    let a = obj.py().import("numpy")?.call_method1("asarray", (obj,))?;
+    let py = obj.py();
+    let a = py.import("numpy")?.call_method1("asarray", (obj,)).map_err(|e| {
+        if e.is_instance_of::<PyValueError>(py) || e.is_instance_of::<PyTypeError>(py) {
+            invalid(format!("{what}: cannot be read as one array ({})", e.value(py)))
+        } else {
+            e
+        }
+    })?;
     Ok(a.cast_into::<PyUntypedArray>()?)
 }
 
@@ -22,7 +31,7 @@ fn dtype_name(a: &Bound<'_, PyUntypedArray>) -> String {
 
 /// Observations as float32, any shape. `what` names the array in errors ("demonstration 2").
 pub fn f32_array(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<ArrayD<f32>> {
-    let a = as_array(obj)?;
+    let a = as_array(obj, what)?;
     if let Ok(a) = a.cast::<PyArrayDyn<f32>>() {
         return Ok(a.readonly().as_array().to_owned());
     }
@@ -48,7 +57,7 @@ pub fn f32_array(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<ArrayD<f32>> {
 /// An integer array as int64 (bools and unsigned integers accepted; floats refused rather than
 /// truncated).
 pub fn i64_array(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<ArrayD<i64>> {
-    let a = as_array(obj)?;
+    let a = as_array(obj, what)?;
     let kind = a.dtype().kind();
     if !matches!(kind, b'i' | b'u' | b'b') {
         return Err(invalid(format!("{what}: dtype {} is not an integer type", dtype_name(&a))));
@@ -60,7 +69,7 @@ pub fn i64_array(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<ArrayD<i64>> {
 
 /// A float64 vector (any real dtype; flattened only when already 1-D).
 pub fn f64_vec(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<Vec<f64>> {
-    let a = as_array(obj)?;
+    let a = as_array(obj, what)?;
     let kind = a.dtype().kind();
     if !matches!(kind, b'f' | b'i' | b'u' | b'b') {
         return Err(invalid(format!("{what}: dtype {} is not a real number type", dtype_name(&a))));

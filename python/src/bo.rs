@@ -86,7 +86,7 @@ impl PyBayesOptUcb {
 
     /// Posterior mean and standard deviation of the reward at ``poses`` ``[n, 3]``.
     fn posterior<'py>(&self, py: Python<'py>, poses: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyTuple>> {
-        let a = crate::arrays::as_array(poses)?;
+        let a = crate::arrays::as_array(poses, "poses")?;
         if !matches!(numpy::PyArrayDescrMethods::kind(&numpy::PyUntypedArrayMethods::dtype(&a)), b'f' | b'i' | b'u') {
             return Err(invalid("poses: expected real numbers, shape [n, 3]"));
         }

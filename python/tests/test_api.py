@@ -53,6 +53,8 @@ def test_demonstrations_keep_shapes_and_scale_uint8(tmp_path: Path) -> None:
         ([np.zeros((3, 2), dtype=np.int64)], "dtype"),
         ([np.array([[1e39], [0.0]])], "float32"),
         ([], "no demonstrations"),
+        ([np.zeros((3, 2)), [[0.0, 1.0], [2.0]]], r"demonstration 1: cannot be read as one array \(.*inhomogeneous"),
+        ([np.zeros((3, 0))], r"demonstration 0: observations of shape \[0\] hold no values"),
     ],
 )
 def test_bad_demonstrations_raise_value_error(arrays: list, message: str) -> None:
@@ -142,6 +144,10 @@ def test_arrays_npz_and_imitation_give_the_same_model(tmp_path: Path, demos_list
     np.testing.assert_array_equal(preds[0], preds[2])
     with pytest.raises(ValueError, match="no .obs"):
         ptrank.from_imitation([object()])
+    with pytest.raises(ptrank.InvalidInputError, match="takes a list of trajectories"):
+        ptrank.from_imitation(SimpleNamespace(obs=demos_list[0]))
+    with pytest.raises(ptrank.InvalidInputError, match="demonstration 0: cannot be read as one array"):
+        ptrank.from_imitation([SimpleNamespace(obs=[[0.0, 1.0], [2.0]])])
 
 
 def test_save_then_load_predicts_the_same(tmp_path: Path, demos_list: list) -> None:

@@ -31,7 +31,12 @@ impl Trajectory {
             )));
         }
         let dim: usize = obs_shape.iter().product();
-        if obs_shape.is_empty() || dim != obs.ncols() || dim == 0 {
+        if obs_shape.is_empty() || dim == 0 {
+            return Err(Error::InvalidData(format!(
+                "observations of shape {obs_shape:?} hold no values; an observation needs at least one"
+            )));
+        }
+        if dim != obs.ncols() {
             return Err(Error::InvalidData(format!(
                 "observation rows have {} values but the observation shape {:?} holds {dim}",
                 obs.ncols(),
