@@ -10,8 +10,8 @@ use ptrank_core::{
     UncertainReward, rng_from_seed,
 };
 use ptrank_gp::ptr::{
-    AdviConfig, Family, InducingConfig, InducingMethod, InducingPosterior, InducingPredictor, PtrPosterior,
-    PtrPredictor, PtrPriors, PtrProblem, RewardCov, StateOffsets, fit_collapsed, fit_inducing, fit_ptr,
+    AdviConfig, AtTrainingStates, Family, InducingConfig, InducingMethod, InducingPosterior, InducingPredictor,
+    PtrPosterior, PtrPredictor, PtrPriors, PtrProblem, RewardCov, StateOffsets, fit_collapsed, fit_inducing, fit_ptr,
 };
 use rand::Rng;
 use serde::{Deserialize, Serialize};
@@ -165,6 +165,10 @@ pub struct GpPtrConfig {
     /// model folders written before the rename.
     #[serde(alias = "sparse")]
     pub inducing: InducingConfig,
+    /// What predictions give at the states the model was fitted on: `"smooth"` (the paper's
+    /// predictor) or `"posterior"` (each training state's own posterior reward, its per-state
+    /// slack kept). Model folders written before this key predict `"smooth"`.
+    pub at_training_states: AtTrainingStates,
 }
 
 /// What a fit did.
@@ -695,9 +699,10 @@ impl UncertainReward for GpPtr {
     fn reward_moments(&self, x: ArrayView2<'_, f32>) -> Result<(Array1<f64>, Array1<f64>)> {
         self.check_width(x)?;
         let z = IdentityEncoder.encode(x)?;
+        let at = self.config.at_training_states;
         Ok(match &self.predictor {
-            Predictor::Dense(p) => p.predict(z.view())?,
-            Predictor::Inducing(p) => p.predict(z.view())?,
+            Predictor::Dense(p) => p.predict_with(z.view(), at)?,
+            Predictor::Inducing(p) => p.predict_with(z.view(), at)?,
         })
     }
 }

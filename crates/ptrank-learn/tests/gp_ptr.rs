@@ -326,3 +326,38 @@ fn auto_picks_dense_by_memory_and_projected_time() {
         assert!(cfg.validate().unwrap_err().to_string().contains("max_gib"), "{bad}");
     }
 }
+
+#[test]
+fn at_training_states_posterior_gives_each_fitted_state_its_own_reward_and_travels_in_the_folder() {
+    use ptrank_gp::ptr::{AtTrainingStates, RewardCov};
+    let demos = exploratory_demos(2, 5);
+    let mut cfg = quick();
+    cfg.advi.max_iterations = 300;
+    cfg.at_training_states = AtTrainingStates::Posterior;
+    let model = cfg.fit(&demos, &mut rng_from_seed(9)).unwrap();
+    let smooth = GpPtrConfig { at_training_states: AtTrainingStates::Smooth, ..cfg.clone() }
+        .fit(&demos, &mut rng_from_seed(9))
+        .unwrap();
+    assert_eq!(model.posterior(), smooth.posterior(), "the setting changes predictions, not the fit");
+    // At the training states: q(r)'s mean and variance (states are stored as f64 of the f32 frames).
+    let post = model.posterior().unwrap();
+    let x = post.x.mapv(|v| v as f32);
+    let (m, v) = model.reward_moments(x.view()).unwrap();
+    let RewardCov::Diagonal(s2) = &post.reward_cov else { panic!("mean-field by default") };
+    assert_eq!((&m, &v), (&post.reward_mean, s2));
+    assert_ne!(m, smooth.reward_moments(x.view()).unwrap().0);
+    // Elsewhere the smooth prediction.
+    let states = grid();
+    assert_eq!(model.reward_moments(states.view()).unwrap(), smooth.reward_moments(states.view()).unwrap());
+    // Saved and loaded; a folder written before the key existed predicts "smooth".
+    let dir = tempfile::tempdir().unwrap();
+    SavedModel::from(model.clone()).save(dir.path(), Some(9)).unwrap();
+    let loaded = SavedModel::load(dir.path()).unwrap();
+    assert_eq!(loaded.reward_moments(x.view()).unwrap(), (m, v));
+    let (mut manifest, store) = model.to_files(Some(9)).unwrap();
+    assert_eq!(manifest.config["at_training_states"], "posterior");
+    manifest.config.as_object_mut().unwrap().remove("at_training_states").unwrap();
+    let old = GpPtr::from_files(&manifest, store, dir.path()).unwrap();
+    assert_eq!(old.config().at_training_states, AtTrainingStates::Smooth);
+    assert_eq!(old.reward_moments(x.view()).unwrap(), smooth.reward_moments(x.view()).unwrap());
+}

@@ -63,6 +63,7 @@ use serde::{Deserialize, Serialize};
 
 use super::fit::{Schedule, lengthscale_start, stochastic_ascent};
 use super::model::{PtrPriors, PtrProblem};
+use super::predict::{AtTrainingStates, override_training_states};
 use crate::kernel::Kernel;
 use crate::linalg::Cholesky;
 use crate::optim::OptimizerKind;
@@ -1345,6 +1346,23 @@ impl InducingPredictor {
         }
         Ok((mean, var))
     }
+
+    /// Mean and variance of the reward at the rows of `x`, with `at` deciding what a training
+    /// state gets: with [`AtTrainingStates::Posterior`], `rᵢ = fᵢ + εᵢ` — mean `E fᵢ + eᵢ`,
+    /// variance `(1 + cᵢ)² Var fᵢ + tᵢ²` (`cᵢ = 0` without offset coupling; the collapsed fit's
+    /// offsets are taken as independent of `f`, so its variance there is approximate). A model
+    /// folder written before the offsets existed has none: there both readings agree.
+    pub fn predict_with(&self, x: ArrayView2<'_, f64>, at: AtTrainingStates) -> Result<(Array1<f64>, Array1<f64>)> {
+        let mut moments = self.predict(x)?;
+        if at == AtTrainingStates::Posterior {
+            let off = &self.post.offsets;
+            override_training_states(x, off.states.view(), &mut moments, |i, mean, var| {
+                let c = off.coupling.get(i).copied().unwrap_or(0.0);
+                (mean + off.mean[i], (1.0 + c) * (1.0 + c) * var + off.sd[i] * off.sd[i])
+            });
+        }
+        Ok(moments)
+    }
 }
 
 #[cfg(test)]
@@ -1934,6 +1952,34 @@ mod tests {
         let (best, top, next) = top_two(&post.log_noise_mean);
         assert_eq!(best, 12, "largest noise at state {best}: {:.2}", post.log_noise_mean);
         assert!(top > next + 1.0, "log σ² {top:.2} vs the next {next:.2}");
+    }
+
+    #[test]
+    fn posterior_predictions_at_training_states_keep_the_offset() {
+        let post = line_fit(|x, i| if i == 12 { 5.0 } else { x });
+        let pred = InducingPredictor::new(post.clone(), 1e-6).unwrap();
+        let x = post.offsets.states.clone();
+        let (sm, sv) = pred.predict_with(x.view(), AtTrainingStates::Smooth).unwrap();
+        assert_eq!((sm.clone(), sv.clone()), pred.predict(x.view()).unwrap());
+        let (pm, pv) = pred.predict_with(x.view(), AtTrainingStates::Posterior).unwrap();
+        for i in 0..x.nrows() {
+            let c = post.offsets.coupling.get(i).copied().unwrap_or(0.0);
+            assert_eq!(pm[i], sm[i] + post.offsets.mean[i]);
+            assert_eq!(pv[i], (1.0 + c) * (1.0 + c) * sv[i] + post.offsets.sd[i].powi(2));
+        }
+        // The inconsistent state is the best under its own posterior, not under the smooth part.
+        assert_eq!(top_two(&pm).0, 12, "posterior {pm:.2}");
+        assert_ne!(top_two(&sm).0, 12, "smooth {sm:.2}");
+        // Off the training states (and with rows in another order) both readings agree; −0.0
+        // is the state 0.0.
+        let off = Array2::from_shape_vec((3, 1), vec![0.01, x[[12, 0]], 2.0]).unwrap();
+        let (om, ov) = pred.predict_with(off.view(), AtTrainingStates::Posterior).unwrap();
+        let (qm, qv) = pred.predict(off.view()).unwrap();
+        assert_eq!((om[0], ov[0], om[2], ov[2]), (qm[0], qv[0], qm[2], qv[2]));
+        assert_eq!(om[1], pm[12]);
+        let mut signed = x.slice(ndarray::s![..1, ..]).to_owned();
+        signed.mapv_inplace(|v| if v == 0.0 { -0.0 } else { v });
+        assert_eq!(pred.predict_with(signed.view(), AtTrainingStates::Posterior).unwrap().0[0], pm[0]);
     }
 
     #[test]

@@ -13,7 +13,7 @@ pub use inducing::{
     kmeans_inducing,
 };
 pub use model::{Family, PtrElbo, PtrPriors, PtrProblem, merge_duplicates};
-pub use predict::PtrPredictor;
+pub use predict::{AtTrainingStates, PtrPredictor};
 
 #[cfg(test)]
 mod tests;

@@ -12,14 +12,70 @@
 //!
 //! where `q(r') = N(μ, S)`: the last term carries the variational uncertainty of the training
 //! rewards into the prediction.
+//!
+//! At a training state this gives the smooth part `k(xᵢ)ᵀ C⁻¹ μ`, not the state's own `μᵢ`: the
+//! heteroscedastic slack `σ²ᵢ` that let one state's reward sit off the smooth GP is conditioned
+//! away. [`AtTrainingStates::Posterior`] keeps it: at a state the model was fitted on, the
+//! prediction is that state's posterior reward, `q(rᵢ) = N(μᵢ, Sᵢᵢ)`.
+
+use std::collections::HashMap;
 
 use faer::Mat;
 use ndarray::{Array1, ArrayView2};
+use serde::{Deserialize, Serialize};
 
 use super::fit::{PtrPosterior, RewardCov};
+use super::model::state_key;
 use crate::kernel::Kernel;
 use crate::linalg::{Cholesky, distances};
 use crate::{Error, Result};
+
+/// What a prediction gives at a state the model was fitted on (`at_training_states` in a
+/// GP-PTR configuration).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum AtTrainingStates {
+    /// The paper's predictor at every state, seen or not: the noise-free reward given the
+    /// training rewards (`k(x)ᵀ C⁻¹ μ` at a training state too).
+    #[default]
+    Smooth,
+    /// At a training state its own posterior reward (dense: `q(rᵢ)`; inducing points: `fᵢ + εᵢ`),
+    /// the smooth prediction elsewhere. A state matches when its values are bit-equal to a
+    /// training state's (`+0.0` and `−0.0` alike), as duplicates are merged for the fit.
+    Posterior,
+}
+
+impl AtTrainingStates {
+    /// The name in config files.
+    pub fn name(self) -> &'static str {
+        match self {
+            AtTrainingStates::Smooth => "smooth",
+            AtTrainingStates::Posterior => "posterior",
+        }
+    }
+}
+
+/// Replaces the moments of every row of `xs` that is one of `train`'s rows by
+/// `at_training(index)`.
+pub(crate) fn override_training_states(
+    xs: ArrayView2<'_, f64>,
+    train: ArrayView2<'_, f64>,
+    moments: &mut (Array1<f64>, Array1<f64>),
+    mut at_training: impl FnMut(usize, f64, f64) -> (f64, f64),
+) {
+    if train.nrows() == 0 {
+        return;
+    }
+    let index: HashMap<Vec<u64>, usize> =
+        train.rows().into_iter().enumerate().map(|(i, row)| (state_key(row), i)).collect();
+    for (r, row) in xs.rows().into_iter().enumerate() {
+        if let Some(&i) = index.get(&state_key(row)) {
+            let (m, v) = at_training(i, moments.0[r], moments.1[r]);
+            moments.0[r] = m;
+            moments.1[r] = v;
+        }
+    }
+}
 
 /// A posterior ready to predict: the factorised training covariance and `C⁻¹ μ`.
 #[derive(Debug, Clone)]
@@ -98,5 +154,22 @@ impl PtrPredictor {
             start = end;
         }
         Ok((mean, var))
+    }
+
+    /// Predictive mean and variance at the rows of `xs`, with `at` deciding what a training
+    /// state gets.
+    pub fn predict_with(&self, xs: ArrayView2<'_, f64>, at: AtTrainingStates) -> Result<(Array1<f64>, Array1<f64>)> {
+        let mut moments = self.predict(xs)?;
+        if at == AtTrainingStates::Posterior {
+            let p = &self.posterior;
+            override_training_states(xs, p.x.view(), &mut moments, |i, _, _| {
+                let var = match &p.reward_cov {
+                    RewardCov::Diagonal(s2) => s2[i],
+                    RewardCov::Dense(s) => s[[i, i]],
+                };
+                (p.reward_mean[i], var)
+            });
+        }
+        Ok(moments)
     }
 }

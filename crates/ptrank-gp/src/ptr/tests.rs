@@ -450,3 +450,40 @@ fn batched_noise_hyperprior_is_the_scalar_one() {
         assert!((value - want).abs() < 1e-12 * want.abs(), "{value} vs {want}");
     }
 }
+
+#[test]
+fn posterior_predictions_at_training_states_are_q_r() {
+    // 30 states on a line ranked by position, but state 12 compared as the best of all: its
+    // own q(r) carries it (its noise variance lets it sit off the smooth GP), the paper's
+    // conditioning k(x)ᵀC⁻¹μ does not.
+    let n = 30;
+    let x = Array2::from_shape_fn((n, 1), |(i, _)| i as f64 * 0.2);
+    let truth = |i: usize| if i == 12 { 100.0 } else { i as f64 };
+    let mut rng = rng_from_seed(7);
+    let pairs: Vec<_> = (0..20 * n)
+        .map(|_| (rng.random_range(0..n), rng.random_range(0..n)))
+        .filter(|(a, b)| a != b)
+        .map(|(a, b)| (a, b, truth(b) > truth(a)))
+        .collect();
+    let problem = PtrProblem::new(x.view(), &pairs).unwrap();
+    let post =
+        fit_ptr(&problem, &PtrPriors::default(), &AdviConfig::default(), &mut rng_from_seed(8), &mut Silent).unwrap();
+    let (mu, s2) = match &post.reward_cov {
+        RewardCov::Diagonal(s2) => (post.reward_mean.clone(), s2.clone()),
+        RewardCov::Dense(_) => unreachable!("mean-field by default"),
+    };
+    let pred = PtrPredictor::new(post).unwrap();
+    let (sm, sv) = pred.predict_with(x.view(), AtTrainingStates::Smooth).unwrap();
+    assert_eq!((sm.clone(), sv), pred.predict(x.view()).unwrap());
+    let (pm, pv) = pred.predict_with(x.view(), AtTrainingStates::Posterior).unwrap();
+    assert_eq!((pm.clone(), pv), (mu, s2));
+    let argmax = |v: &ndarray::Array1<f64>| v.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1)).unwrap().0;
+    assert_eq!(argmax(&pm), 12, "q(r) mean {pm:.2}");
+    assert_ne!(argmax(&sm), 12, "smooth {sm:.2}");
+    // A state between two training states gets the smooth prediction either way.
+    let between = Array2::from_shape_vec((1, 1), vec![0.1]).unwrap();
+    assert_eq!(
+        pred.predict_with(between.view(), AtTrainingStates::Posterior).unwrap(),
+        pred.predict(between.view()).unwrap()
+    );
+}
