@@ -19,6 +19,13 @@ set -euo pipefail
 
 out=${1:?usage: $0 OUTDIR [ARGS...]}
 shift
+# Only the settings both sides take: ptrank's --seed and --out have no peer counterpart (the peer
+# reads ptrank's poses), so they are refused here rather than failing in the peer.
+for a in "$@"; do
+  case $a in
+    --seed|--seed=*|--out|--out=*) echo "$0: $a is not passed to both sides (ARGS: --n, --steps, --grid, --repeats)" >&2; exit 2 ;;
+  esac
+done
 py=${SKLEARN_PYTHON:-/work/venv-pymc/bin/python}
 threads=${THREADS:-1}
 here=$(cd "$(dirname "$0")" && pwd)

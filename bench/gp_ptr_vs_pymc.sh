@@ -14,6 +14,7 @@
 #   4. prints one markdown table row (`ptrank bench compare`).
 # With REPEATS=k (default 1) steps 1 and 2 run k times each, alternating, and the row uses the run
 # of median fit time on each side: wall times on a shared VM vary by ±20 % from run to run.
+# PAIRS_PER_STATE=k (default 5) sets the comparisons per state (`ptrank bench gp-ptr --pairs-per-state`).
 # With PTRANK_BEFORE=/path/to/another/ptrank that binary is timed too, in the same loop, and gets
 # a second row against the same PyMC runs (before/after a change, side by side).
 #
@@ -35,6 +36,7 @@ ref_max=${REF_MAX:-500}
 ref_lr=${REF_LR:-0.01}
 ref_iters=${REF_ITERS:-20000}
 repeats=${REPEATS:-1}
+pps=${PAIRS_PER_STATE:-5}
 before=${PTRANK_BEFORE:-}
 here=$(cd "$(dirname "$0")" && pwd)
 ptrank=${PTRANK:-$here/../target/release/ptrank}
@@ -49,9 +51,9 @@ for n in "${ns[@]}"; do
   d=$out/$n
   pymc_args=(--states "$d/ptrank.1/states.csv" --pairs "$d/ptrank.1/pairs.csv" --seed 0)
   for k in $(seq "$repeats"); do
-    "$ptrank" bench gp-ptr --n "$n" --out "$d/ptrank.$k" > "$d.ptrank.$k.log"
+    "$ptrank" bench gp-ptr --n "$n" --pairs-per-state "$pps" --out "$d/ptrank.$k" > "$d.ptrank.$k.log"
     if [ -n "$before" ]; then
-      "$before" bench gp-ptr --n "$n" --out "$d/before.$k" > "$d.before.$k.log"
+      "$before" bench gp-ptr --n "$n" --pairs-per-state "$pps" --out "$d/before.$k" > "$d.before.$k.log"
     fi
     if [ "$n" -le "$full_max" ]; then
       "$py" "$here/pymc_gp_ptr.py" "${pymc_args[@]}" --iters 10000 --out "$d/pymc.$k" > "$d.pymc.$k.log" 2>&1

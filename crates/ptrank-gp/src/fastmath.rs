@@ -99,6 +99,32 @@ pub(crate) fn log1p_unit(e: f64) -> f64 {
 
 /// `log σ(x)` from the two functions above (the vectorisable form of
 /// [`ptrank_core::math::log_sigmoid`]).
+/// `(ln(1 + e), 1/(1 + e))` for `e` in `[0, 1]` with one division where [`log1p_unit`] and a
+/// separate reciprocal take two: `r = 1/((1 + e)·den)` gives both the series argument
+/// `num/den = num·(1 + e)·r` and `1/(1 + e) = den·r` (a division costs several times a product
+/// in the vectorised quadrature loop). Within a few ulps of libm (test below).
+#[inline(always)]
+pub(crate) fn log1p_and_recip_unit(e: f64) -> (f64, f64) {
+    let big = e > std::f64::consts::SQRT_2 - 1.0;
+    let (num, den, offset) = if big { (e - 1.0, e + 3.0, std::f64::consts::LN_2) } else { (e, e + 2.0, 0.0) };
+    let b = 1.0 + e;
+    let r = 1.0 / (b * den);
+    let s = num * b * r;
+    let s2 = s * s;
+    let mut q = 1.0 / 21.0;
+    q = q * s2 + 1.0 / 19.0;
+    q = q * s2 + 1.0 / 17.0;
+    q = q * s2 + 1.0 / 15.0;
+    q = q * s2 + 1.0 / 13.0;
+    q = q * s2 + 1.0 / 11.0;
+    q = q * s2 + 1.0 / 9.0;
+    q = q * s2 + 1.0 / 7.0;
+    q = q * s2 + 1.0 / 5.0;
+    q = q * s2 + 1.0 / 3.0;
+    q = q * s2 + 1.0;
+    (offset + 2.0 * s * q, den * r)
+}
+
 #[cfg(test)]
 fn log_sigmoid(x: f64) -> f64 {
     log_sigmoid_from(x, exp_nonpositive(-x.abs()))
@@ -176,6 +202,28 @@ mod tests {
         assert_eq!(exp(f64::NEG_INFINITY), 0.0);
         assert_eq!(exp(0.0), 1.0);
         assert!(exp(f64::NAN).is_nan() && softplus(f64::NAN).is_nan());
+    }
+
+    #[test]
+    fn fused_log1p_and_reciprocal_agree_with_libm_on_the_unit_interval() {
+        let (mut worst_log, mut worst_inv): (f64, f64) = (0.0, 0.0);
+        let mut es: Vec<f64> = (0..=1_000_000).map(|i| i as f64 * 1e-6).collect();
+        es.extend((1..1075).map(|i| (2f64).powi(-i)));
+        es.extend([std::f64::consts::SQRT_2 - 1.0, 0.414_213_562_373_095_2, 5e-324, 1.0]);
+        for &e in &es {
+            let (l, inv) = log1p_and_recip_unit(e);
+            let want = e.ln_1p();
+            if want >= f64::MIN_POSITIVE {
+                worst_log = worst_log.max(err(l, want));
+            } else {
+                assert!((l - want).abs() <= 5e-324, "log1p({e:e}) = {l:e}, libm {want:e}");
+            }
+            worst_inv = worst_inv.max(err(inv, 1.0 / (1.0 + e)));
+        }
+        assert!(worst_log < 1e-15, "log1p: worst relative error {worst_log:e}");
+        assert!(worst_inv < 5e-16, "1/(1+e): worst relative error {worst_inv:e}");
+        let (l, inv) = log1p_and_recip_unit(f64::NAN);
+        assert!(l.is_nan() && inv.is_nan());
     }
 
     #[test]

@@ -160,7 +160,7 @@ fn batch(rule: Rule<'_>, mean: &[f64], var: &[f64], value: &mut [f64], d_mean: &
 /// vectorised loop, so every comparison sums its nodes in order, as the scalar version does).
 #[inline(always)]
 fn block(rule: Rule<'_>, mean: &[f64], var: &[f64], value: &mut [f64], d_mean: &mut [f64], d_var: &mut [f64]) {
-    use crate::fastmath::{exp_nonpositive, log1p_unit};
+    use crate::fastmath::{exp_nonpositive, log1p_and_recip_unit};
     let n = mean.len();
     let (var, value, d_mean, d_var) = (&var[..n], &mut value[..n], &mut d_mean[..n], &mut d_var[..n]);
     let mut sd = [0.0; BLOCK];
@@ -179,9 +179,10 @@ fn block(rule: Rule<'_>, mean: &[f64], var: &[f64], value: &mut [f64], d_mean: &
             let d = mean[i] + sd[i] * x;
             let e = exp_nonpositive(-d.abs());
             let neg = if d < 0.0 { d } else { 0.0 };
-            value[i] += w * (neg - log1p_unit(e));
+            let (log1p, recip) = log1p_and_recip_unit(e);
+            value[i] += w * (neg - log1p);
             // σ(−d) = e/(1+e) for d ≥ 0, 1/(1+e) otherwise.
-            let s = if d >= 0.0 { e } else { 1.0 } / (1.0 + e);
+            let s = if d >= 0.0 { e * recip } else { recip };
             d_mean[i] += w * s;
             // Σ w s x, divided by sd below.
             d_var[i] += w * s * x;

@@ -222,8 +222,52 @@ pub struct PtrElbo<'a> {
     pub(crate) problem: &'a PtrProblem,
     pub(crate) priors: PtrPriors,
     pub(crate) quadrature: GaussHermite,
+    /// The comparisons with identical outcomes merged, for the likelihood terms.
+    pub(crate) merged: MergedComparisons,
     /// The `N × N` buffers of [`PtrElbo::prior_term`], allocated on first use and kept.
     work: RefCell<Option<PriorWork>>,
+}
+
+/// A problem's comparisons with repeats merged: every distinct (loser, winner) pair of states
+/// once, with the number of comparisons that had that outcome. Two comparisons with the same
+/// winner and loser have the same likelihood term, so the sum over the distinct ones, each
+/// weighted by its count, is the same likelihood; a few demonstrations give many repeats (10
+/// comparisons per frame from a 20-frame demonstration are 200 draws of its 190 pairs).
+#[derive(Debug, Clone, Default)]
+pub(crate) struct MergedComparisons {
+    /// The less preferred state of each distinct outcome.
+    pub(crate) loser: Vec<usize>,
+    /// The preferred state.
+    winner: Vec<usize>,
+    /// How many comparisons had this outcome.
+    count: Vec<f64>,
+    /// Comparisons of a state with itself (each contributes `log σ(0)`).
+    pub(crate) ties: usize,
+}
+
+impl MergedComparisons {
+    /// Merges in order of first occurrence (so the sums run in a fixed order).
+    fn of(pairs: &[RowComparison]) -> Self {
+        use std::collections::HashMap;
+        let mut m = Self::default();
+        let mut index: HashMap<(usize, usize), usize> = HashMap::with_capacity(pairs.len());
+        for p in pairs {
+            if p.first == p.second {
+                m.ties += 1;
+                continue;
+            }
+            let key = if p.g { (p.first, p.second) } else { (p.second, p.first) };
+            let next = m.loser.len();
+            let c = *index.entry(key).or_insert(next);
+            if c == next {
+                m.loser.push(key.0);
+                m.winner.push(key.1);
+                m.count.push(0.0);
+            }
+            m.count[c] += 1.0;
+        }
+        m
+    }
 }
 
 /// Buffers reused by every [`PtrElbo::prior_term`] call: the covariance, its length-scale
@@ -238,7 +282,8 @@ struct PriorWork {
 impl<'a> PtrElbo<'a> {
     /// An ELBO with `nodes`-point Gauss–Hermite quadrature for the likelihood.
     pub fn new(problem: &'a PtrProblem, priors: PtrPriors, nodes: usize) -> Self {
-        Self { problem, priors, quadrature: GaussHermite::new(nodes), work: RefCell::new(None) }
+        let merged = MergedComparisons::of(&problem.pairs);
+        Self { problem, priors, quadrature: GaussHermite::new(nodes), merged, work: RefCell::new(None) }
     }
 
     /// `E_{q(r)}[log N(r; 0, K_l + diag(e^{u_s}))]` with `q(r) = N(μ, diag(s2))` (`s2 = None`
@@ -317,41 +362,37 @@ impl<'a> PtrElbo<'a> {
     }
 
     /// Expected log likelihood under `q(r) = N(μ, diag(s2))`, with gradients in μ and s2: the
-    /// means and variances of every comparison's `r_t2 − r_t1` gathered, integrated in one
-    /// vectorised batch ([`GaussHermite::expected_log_sigmoid_batch`]), and scattered back.
+    /// means and variances of every distinct outcome's `r_winner − r_loser` gathered,
+    /// integrated in one vectorised batch ([`GaussHermite::expected_log_sigmoid_batch`]), and
+    /// scattered back weighted by how many comparisons had that outcome.
     pub(crate) fn expected_likelihood(&self, mu: &[f64], s2: &[f64]) -> (f64, Vec<f64>, Vec<f64>) {
         let n = mu.len();
-        let (mut value, mut d_mu, mut d_s2) = (0.0, vec![0.0; n], vec![0.0; n]);
-        let pairs = &self.problem.pairs;
-        let mut mean = Vec::with_capacity(pairs.len());
-        let mut var = Vec::with_capacity(pairs.len());
-        for p in pairs {
-            if p.first == p.second {
-                value += log_sigmoid(0.0);
-            } else {
-                mean.push(p.sign() * (mu[p.second] - mu[p.first]));
-                var.push(s2[p.first] + s2[p.second]);
-            }
-        }
-        let k = mean.len();
+        let (mut d_mu, mut d_s2) = (vec![0.0; n], vec![0.0; n]);
+        let m = &self.merged;
+        let k = m.loser.len();
+        let mean: Vec<f64> = (0..k).map(|c| mu[m.winner[c]] - mu[m.loser[c]]).collect();
+        let var: Vec<f64> = (0..k).map(|c| s2[m.loser[c]] + s2[m.winner[c]]).collect();
         let (mut v, mut gm, mut gv) = (vec![0.0; k], vec![0.0; k], vec![0.0; k]);
         self.quadrature.expected_log_sigmoid_batch(&mean, &var, &mut v, &mut gm, &mut gv);
-        value += v.iter().sum::<f64>();
-        for (c, p) in pairs.iter().filter(|p| p.first != p.second).enumerate() {
-            d_mu[p.second] += p.sign() * gm[c];
-            d_mu[p.first] -= p.sign() * gm[c];
-            d_s2[p.first] += gv[c];
-            d_s2[p.second] += gv[c];
+        let mut value = m.ties as f64 * log_sigmoid(0.0);
+        for c in 0..k {
+            let (w, l, count) = (m.winner[c], m.loser[c], m.count[c]);
+            value += count * v[c];
+            d_mu[w] += count * gm[c];
+            d_mu[l] -= count * gm[c];
+            d_s2[l] += count * gv[c];
+            d_s2[w] += count * gv[c];
         }
         (value, d_mu, d_s2)
     }
 
-    /// Log likelihood at a point `r`, with gradient (the logits gathered, `log σ` and `σ`
-    /// evaluated in one vectorisable loop, the gradient scattered back).
+    /// Log likelihood at a point `r`, with gradient (the logits of the distinct outcomes
+    /// gathered, `log σ` and `σ` evaluated in one vectorisable loop, the gradient scattered back
+    /// weighted by the outcomes' counts).
     pub(crate) fn likelihood_at(&self, r: &[f64]) -> (f64, Vec<f64>) {
-        let pairs = &self.problem.pairs;
+        let m = &self.merged;
         let mut grad = vec![0.0; r.len()];
-        let mut d: Vec<f64> = pairs.iter().map(|p| p.sign() * (r[p.second] - r[p.first])).collect();
+        let mut d: Vec<f64> = m.loser.iter().zip(&m.winner).map(|(&l, &w)| r[w] - r[l]).collect();
         let mut logs = vec![0.0; d.len()];
         for (v, l) in d.iter_mut().zip(logs.iter_mut()) {
             // log σ(d) and σ(−d) from one exponential.
@@ -359,10 +400,12 @@ impl<'a> PtrElbo<'a> {
             *l = crate::fastmath::log_sigmoid_from(*v, e);
             *v = if *v >= 0.0 { e } else { 1.0 } / (1.0 + e);
         }
-        let value = logs.iter().sum::<f64>();
-        for (p, g) in pairs.iter().zip(&d) {
-            grad[p.second] += p.sign() * g;
-            grad[p.first] -= p.sign() * g;
+        let mut value = m.ties as f64 * log_sigmoid(0.0);
+        for c in 0..d.len() {
+            let count = m.count[c];
+            value += count * logs[c];
+            grad[m.winner[c]] += count * d[c];
+            grad[m.loser[c]] -= count * d[c];
         }
         (value, grad)
     }

@@ -487,3 +487,55 @@ fn posterior_predictions_at_training_states_are_q_r() {
         pred.predict(between.view()).unwrap()
     );
 }
+
+#[test]
+fn repeated_comparisons_are_merged_without_changing_the_likelihood() {
+    // Every outcome three times, once written the other way round (b, a, !g), and a tie.
+    let mut rng = rng_from_seed(4);
+    let n = 12;
+    let x = Array2::from_shape_fn((n, 1), |(i, _)| i as f64 * 0.3);
+    let mut pairs = Vec::new();
+    for _ in 0..40 {
+        let (a, b) = (rng.random_range(0..n), rng.random_range(0..n));
+        let g = rng.random_range(0.0..1.0) < 0.7;
+        pairs.extend([(a, b, g), (a, b, g), (b, a, !g)]);
+    }
+    pairs.push((3, 3, true));
+    let problem = PtrProblem::new(x.view(), &pairs).unwrap();
+    let elbo = PtrElbo::new(&problem, PtrPriors::default(), 13);
+    let mu: Vec<f64> = (0..n).map(|_| rng.random_range(-2.0..2.0)).collect();
+    let s2: Vec<f64> = (0..n).map(|_| rng.random_range(0.01..2.0)).collect();
+    // The sums one comparison at a time, with the scalar rule and libm.
+    let (mut value, mut d_mu, mut d_s2, mut at, mut grad) = (0.0, vec![0.0; n], vec![0.0; n], 0.0, vec![0.0; n]);
+    for p in &problem.pairs {
+        if p.first == p.second {
+            // r − r = 0 whatever q(r) is.
+            value += crate::quadrature::log_sigmoid(0.0);
+            at += crate::quadrature::log_sigmoid(0.0);
+            continue;
+        }
+        let s = p.sign();
+        let (v, gm, gv) =
+            elbo.quadrature.expected_log_sigmoid(s * (mu[p.second] - mu[p.first]), s2[p.first] + s2[p.second]);
+        value += v;
+        d_mu[p.second] += s * gm;
+        d_mu[p.first] -= s * gm;
+        d_s2[p.first] += gv;
+        d_s2[p.second] += gv;
+        let d = s * (mu[p.second] - mu[p.first]);
+        at += crate::quadrature::log_sigmoid(d);
+        grad[p.second] += s * crate::quadrature::sigmoid(-d);
+        grad[p.first] -= s * crate::quadrature::sigmoid(-d);
+    }
+    let close = |a: f64, b: f64| (a - b).abs() <= 1e-12 * b.abs().max(1.0);
+    let (v, gm, gv) = elbo.expected_likelihood(&mu, &s2);
+    assert!(close(v, value), "{v} vs {value}");
+    assert!(gm.iter().zip(&d_mu).chain(gv.iter().zip(&d_s2)).all(|(a, b)| close(*a, *b)));
+    let (v, g) = elbo.likelihood_at(&mu);
+    assert!(close(v, at), "{v} vs {at}");
+    assert!(g.iter().zip(&grad).all(|(a, b)| close(*a, *b)));
+    // At most one distinct outcome per draw, and every tie counted.
+    let ties = problem.pairs.iter().filter(|p| p.first == p.second).count();
+    assert!(ties >= 1 && elbo.merged.ties == ties);
+    assert!(elbo.merged.loser.len() <= 40 - (ties - 1) / 3, "{} outcomes", elbo.merged.loser.len());
+}
