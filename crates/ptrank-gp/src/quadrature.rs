@@ -84,6 +84,16 @@ pub const DEFAULT_QUADRATURE_NODES: usize = 13;
 /// The accuracy [`DEFAULT_QUADRATURE_NODES`] is chosen for.
 pub const QUADRATURE_TOLERANCE: f64 = 1e-4;
 
+/// Adaptive quadrature (`[advi] adaptive_quadrature`): `(largest variance, nodes)` — a
+/// Gaussian of variance up to the first entry gets the second entry's rule, the smallest whose
+/// worst error over |mean| ≤ 30 and variances up to that bound is at most
+/// [`QUADRATURE_TOLERANCE`], the accuracy [`DEFAULT_QUADRATURE_NODES`] guarantees up to variance
+/// 4 (the test `adaptive_classes_are_the_smallest_accurate_rules` re-derives them). Larger
+/// variances get the configured rule. A comparison's variance is the sum of its two rewards'
+/// posterior variances, well below 1 for most once the fit has moved off its start, so most
+/// comparisons need 5–6 nodes instead of 13.
+pub const ADAPTIVE_CLASSES: [(f64, usize); 5] = [(0.1, 3), (0.25, 4), (0.5, 5), (1.0, 6), (2.0, 8)];
+
 /// Comparisons per block of [`GaussHermite::expected_log_sigmoid_batch`]: the block's inputs
 /// and accumulators (5 × 2 KiB) stay in L1 across the pass over the nodes.
 const BLOCK: usize = 256;
@@ -270,6 +280,19 @@ mod tests {
         assert!(worst_error(100, 4.0) < 1e-9);
         // The former default, still available, is more accurate.
         assert!(worst_error(20, 4.0) < 1e-5);
+    }
+
+    #[test]
+    fn adaptive_classes_are_the_smallest_accurate_rules() {
+        let mut last = 0.0;
+        for (var_max, nodes) in ADAPTIVE_CLASSES {
+            assert!(var_max > last && nodes < DEFAULT_QUADRATURE_NODES);
+            last = var_max;
+            let smallest = (2..=40).find(|&n| worst_error(n, var_max) <= QUADRATURE_TOLERANCE).unwrap();
+            assert_eq!(nodes, smallest, "variance ≤ {var_max}");
+        }
+        // The last class ends where the default rule's guarantee starts to be needed.
+        assert!(worst_error(ADAPTIVE_CLASSES[4].1, 4.0) > QUADRATURE_TOLERANCE);
     }
 
     #[test]

@@ -224,6 +224,9 @@ pub struct PtrElbo<'a> {
     pub(crate) quadrature: GaussHermite,
     /// The comparisons with identical outcomes merged, for the likelihood terms.
     pub(crate) merged: MergedComparisons,
+    /// Smaller rules for comparisons of small variance (`(largest variance, rule)`, ascending);
+    /// empty: `quadrature` for all ([`PtrElbo::with_adaptive_quadrature`]).
+    classes: Vec<(f64, GaussHermite)>,
     /// The `N × N` buffers of [`PtrElbo::prior_term`], allocated on first use and kept.
     work: RefCell<Option<PriorWork>>,
 }
@@ -283,7 +286,66 @@ impl<'a> PtrElbo<'a> {
     /// An ELBO with `nodes`-point Gauss–Hermite quadrature for the likelihood.
     pub fn new(problem: &'a PtrProblem, priors: PtrPriors, nodes: usize) -> Self {
         let merged = MergedComparisons::of(&problem.pairs);
-        Self { problem, priors, quadrature: GaussHermite::new(nodes), merged, work: RefCell::new(None) }
+        Self {
+            problem,
+            priors,
+            quadrature: GaussHermite::new(nodes),
+            merged,
+            classes: Vec::new(),
+            work: RefCell::new(None),
+        }
+    }
+
+    /// With `adaptive`, each comparison's expectation takes the smallest rule of
+    /// [`crate::quadrature::ADAPTIVE_CLASSES`] its variance allows (never more nodes than this
+    /// ELBO's rule); comparisons of larger variance keep this ELBO's rule.
+    pub fn with_adaptive_quadrature(mut self, adaptive: bool) -> Self {
+        let nodes = self.quadrature.nodes.len();
+        self.classes = if adaptive {
+            crate::quadrature::ADAPTIVE_CLASSES
+                .iter()
+                .filter(|(_, n)| *n < nodes)
+                .map(|&(v, n)| (v, GaussHermite::new(n)))
+                .collect()
+        } else {
+            Vec::new()
+        };
+        self
+    }
+
+    /// [`GaussHermite::expected_log_sigmoid_batch`] over every comparison, each with the rule
+    /// its variance class allows: the comparisons grouped by class (in their order within each
+    /// class), integrated class by class, the results written back in place.
+    fn expected_log_sigmoid_all(&self, mean: &[f64], var: &[f64], v: &mut [f64], gm: &mut [f64], gv: &mut [f64]) {
+        if self.classes.is_empty() {
+            self.quadrature.expected_log_sigmoid_batch(mean, var, v, gm, gv);
+            return;
+        }
+        let k = mean.len();
+        let class_of = |x: f64| self.classes.iter().position(|(bound, _)| x <= *bound).unwrap_or(self.classes.len());
+        let mut order: Vec<Vec<usize>> = vec![Vec::new(); self.classes.len() + 1];
+        for c in 0..k {
+            order[class_of(var[c])].push(c);
+        }
+        let (mut m, mut s) = (Vec::with_capacity(k), Vec::with_capacity(k));
+        let (mut a, mut b, mut d) = (vec![0.0; k], vec![0.0; k], vec![0.0; k]);
+        for (class, members) in order.iter().enumerate() {
+            if members.is_empty() {
+                continue;
+            }
+            m.clear();
+            s.clear();
+            m.extend(members.iter().map(|&c| mean[c]));
+            s.extend(members.iter().map(|&c| var[c]));
+            let rule = self.classes.get(class).map_or(&self.quadrature, |(_, r)| r);
+            let j = members.len();
+            rule.expected_log_sigmoid_batch(&m, &s, &mut a[..j], &mut b[..j], &mut d[..j]);
+            for (t, &c) in members.iter().enumerate() {
+                v[c] = a[t];
+                gm[c] = b[t];
+                gv[c] = d[t];
+            }
+        }
     }
 
     /// `E_{q(r)}[log N(r; 0, K_l + diag(e^{u_s}))]` with `q(r) = N(μ, diag(s2))` (`s2 = None`
@@ -373,7 +435,7 @@ impl<'a> PtrElbo<'a> {
         let mean: Vec<f64> = (0..k).map(|c| mu[m.winner[c]] - mu[m.loser[c]]).collect();
         let var: Vec<f64> = (0..k).map(|c| s2[m.loser[c]] + s2[m.winner[c]]).collect();
         let (mut v, mut gm, mut gv) = (vec![0.0; k], vec![0.0; k], vec![0.0; k]);
-        self.quadrature.expected_log_sigmoid_batch(&mean, &var, &mut v, &mut gm, &mut gv);
+        self.expected_log_sigmoid_all(&mean, &var, &mut v, &mut gm, &mut gv);
         let mut value = m.ties as f64 * log_sigmoid(0.0);
         for c in 0..k {
             let (w, l, count) = (m.winner[c], m.loser[c], m.count[c]);

@@ -539,3 +539,27 @@ fn repeated_comparisons_are_merged_without_changing_the_likelihood() {
     assert!(ties >= 1 && elbo.merged.ties == ties);
     assert!(elbo.merged.loser.len() <= 40 - (ties - 1) / 3, "{} outcomes", elbo.merged.loser.len());
 }
+
+#[test]
+fn adaptive_quadrature_is_within_the_rules_tolerance_of_the_fixed_one() {
+    // Variances from 0.02 to 6: every class, and the configured rule beyond the last.
+    let problem = small_problem(40, 9);
+    let fixed = PtrElbo::new(&problem, PtrPriors::default(), 13);
+    let adaptive = PtrElbo::new(&problem, PtrPriors::default(), 13).with_adaptive_quadrature(true);
+    let mut rng = rng_from_seed(10);
+    let mu: Vec<f64> = (0..40).map(|_| rng.random_range(-3.0..3.0)).collect();
+    let s2: Vec<f64> = (0..40).map(|i| 0.01 * (1.15f64).powi(i)).collect();
+    let (fv, fm, fs) = fixed.expected_likelihood(&mu, &s2);
+    let (av, am, as_) = adaptive.expected_likelihood(&mu, &s2);
+    // Each term within the tolerance, so each sum within it times the terms it sums.
+    let terms = problem.pairs.len() as f64;
+    let tol = crate::quadrature::QUADRATURE_TOLERANCE;
+    assert!((fv - av).abs() <= tol * terms, "{fv} vs {av}");
+    assert!(fv != av, "the classes were used");
+    for (a, b) in fm.iter().zip(&am).chain(fs.iter().zip(&as_)) {
+        assert!((a - b).abs() <= tol * terms, "{a} vs {b}");
+    }
+    // Off, it is the fixed rule bit for bit.
+    let off = PtrElbo::new(&problem, PtrPriors::default(), 13).with_adaptive_quadrature(false);
+    assert_eq!(off.expected_likelihood(&mu, &s2), (fv, fm, fs));
+}
