@@ -135,6 +135,20 @@ def test_fit_recovers_time_order_and_reruns_bit_for_bit(demos_list: list) -> Non
     assert a.summary and a.summary[0].startswith("fitted gp-ptr")
 
 
+def test_at_training_states_posterior_changes_only_the_fitted_frames(demos_list: list) -> None:
+    d = ptrank.Demonstrations(demos_list)
+    smooth = ptrank.fit(d, seed=2, config=FAST_GP)
+    post = ptrank.fit(d, seed=2, config={**FAST_GP, "at_training_states": "posterior"})
+    assert smooth.config["at_training_states"] == "smooth" and post.config["at_training_states"] == "posterior"
+    frames = d.stacked()
+    assert not np.array_equal(post.predict(frames)[0], smooth.predict(frames)[0])
+    elsewhere = frames + np.float32(0.013)
+    for a, b in zip(post.predict(elsewhere), smooth.predict(elsewhere)):
+        np.testing.assert_array_equal(a, b)
+    with pytest.raises(ValueError, match="posterior"):
+        ptrank.fit(d, config={"at_training_states": "raw"})
+
+
 def test_arrays_npz_and_imitation_give_the_same_model(tmp_path: Path, demos_list: list) -> None:
     from_arrays = ptrank.Demonstrations(demos_list)
     from_arrays.save(tmp_path / "demos.npz")
