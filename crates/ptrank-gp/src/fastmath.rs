@@ -78,10 +78,22 @@ pub(crate) fn softplus(x: f64) -> f64 {
 /// `ln(1 + e)` for `0 ≤ e ≤ 1` (and NaN).
 #[inline(always)]
 pub(crate) fn log1p_unit(e: f64) -> f64 {
+    let (num, den, offset) = atanh_split(e);
+    atanh_series(num / den, offset)
+}
+
+/// `ln(1 + e) = offset + 2 atanh(num/den)`: with `y = 1 + e`, above √2 use `y/2` and add ln 2;
+/// `num/den = (y − 1)/(y + 1)` in both cases.
+#[inline(always)]
+fn atanh_split(e: f64) -> (f64, f64, f64) {
     let big = e > std::f64::consts::SQRT_2 - 1.0;
-    // y = 1 + e; above √2 use y/2 and add ln 2. s = (y − 1)/(y + 1) in both cases.
-    let (num, den, offset) = if big { (e - 1.0, e + 3.0, std::f64::consts::LN_2) } else { (e, e + 2.0, 0.0) };
-    let s = num / den;
+    if big { (e - 1.0, e + 3.0, std::f64::consts::LN_2) } else { (e, e + 2.0, 0.0) }
+}
+
+/// `offset + 2 atanh(s)` by its odd series to `s²¹` — `ln(1 + e)` for the `s` and `offset`
+/// of [`log1p_unit`] (`|s| ≤ 0.172`).
+#[inline(always)]
+fn atanh_series(s: f64, offset: f64) -> f64 {
     let s2 = s * s;
     let mut q = 1.0 / 21.0;
     q = q * s2 + 1.0 / 19.0;
@@ -97,34 +109,20 @@ pub(crate) fn log1p_unit(e: f64) -> f64 {
     offset + 2.0 * s * q
 }
 
-/// `log σ(x)` from the two functions above (the vectorisable form of
-/// [`ptrank_core::math::log_sigmoid`]).
 /// `(ln(1 + e), 1/(1 + e))` for `e` in `[0, 1]` with one division where [`log1p_unit`] and a
 /// separate reciprocal take two: `r = 1/((1 + e)·den)` gives both the series argument
 /// `num/den = num·(1 + e)·r` and `1/(1 + e) = den·r` (a division costs several times a product
-/// in the vectorised quadrature loop). Within a few ulps of libm (test below).
+/// in the vectorised quadrature loop). Within 1e-15 relative of libm (test below).
 #[inline(always)]
 pub(crate) fn log1p_and_recip_unit(e: f64) -> (f64, f64) {
-    let big = e > std::f64::consts::SQRT_2 - 1.0;
-    let (num, den, offset) = if big { (e - 1.0, e + 3.0, std::f64::consts::LN_2) } else { (e, e + 2.0, 0.0) };
+    let (num, den, offset) = atanh_split(e);
     let b = 1.0 + e;
     let r = 1.0 / (b * den);
-    let s = num * b * r;
-    let s2 = s * s;
-    let mut q = 1.0 / 21.0;
-    q = q * s2 + 1.0 / 19.0;
-    q = q * s2 + 1.0 / 17.0;
-    q = q * s2 + 1.0 / 15.0;
-    q = q * s2 + 1.0 / 13.0;
-    q = q * s2 + 1.0 / 11.0;
-    q = q * s2 + 1.0 / 9.0;
-    q = q * s2 + 1.0 / 7.0;
-    q = q * s2 + 1.0 / 5.0;
-    q = q * s2 + 1.0 / 3.0;
-    q = q * s2 + 1.0;
-    (offset + 2.0 * s * q, den * r)
+    (atanh_series(num * b * r, offset), den * r)
 }
 
+/// `log σ(x)` from `exp_nonpositive` and `log1p_unit` (the vectorisable form of
+/// [`ptrank_core::math::log_sigmoid`]).
 #[cfg(test)]
 fn log_sigmoid(x: f64) -> f64 {
     log_sigmoid_from(x, exp_nonpositive(-x.abs()))

@@ -32,9 +32,10 @@ pub struct AdviConfig {
     pub mc_samples: usize,
     /// Gauss–Hermite nodes for the likelihood expectation (mean-field).
     pub quadrature_nodes: usize,
-    /// Give each comparison the fewest nodes that meet the default rule's accuracy (1e-4) for
-    /// its variance, at most `quadrature_nodes` ([`crate::quadrature::ADAPTIVE_CLASSES`]);
-    /// `false`: `quadrature_nodes` for every comparison.
+    /// With the default `quadrature_nodes`, give each comparison the fewest nodes that meet that
+    /// rule's accuracy (1e-4) at its variance ([`crate::quadrature::ADAPTIVE_CLASSES`]); with
+    /// another `quadrature_nodes` (a rule chosen for another accuracy) or `false`, that rule for
+    /// every comparison.
     pub adaptive_quadrature: bool,
     /// Hutchinson probes for the one `N³` trace in the mean-field length-scale gradient
     /// (see [`super::model`]); the trace is computed exactly when that is cheaper (`N ≤ 2P`) or
@@ -173,8 +174,9 @@ pub fn fit_ptr(
             "this problem was built without distances (for the inducing-point fit); use PtrProblem::new".into(),
         ));
     }
-    let elbo =
-        PtrElbo::new(problem, *priors, config.quadrature_nodes).with_adaptive_quadrature(config.adaptive_quadrature);
+    let elbo = PtrElbo::new(problem, *priors, config.quadrature_nodes).with_adaptive_quadrature(
+        config.adaptive_quadrature && config.quadrature_nodes == crate::quadrature::DEFAULT_QUADRATURE_NODES,
+    );
     let n = problem.n();
     let mut params = initial_params(config.family, n, priors);
     if config.warm_start {

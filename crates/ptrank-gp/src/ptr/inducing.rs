@@ -1266,11 +1266,12 @@ fn fit_parameters(
     Ok((elbo.z, p, run))
 }
 
-/// Predictions of an inducing-point posterior: the noise-free reward `f(x)` given `q(v)`,
-/// hyperparameters at their variational medians — what the dense predictor gives, at training
-/// states too (there `k(x)ᵀ C⁻¹ μ`, not the state's own `μᵢ`). The per-state offsets are the
-/// posterior's ([`InducingPosterior::offsets`]): `f(xᵢ) + eᵢ` is the counterpart of the dense
-/// fit's `q(r)` mean at a training state.
+/// Predictions of an inducing-point posterior: [`InducingPredictor::predict`] gives the
+/// noise-free reward `f(x)` given `q(v)`, hyperparameters at their variational medians — what
+/// the dense predictor gives, at training states too (there `k(x)ᵀ C⁻¹ μ`, not the state's own
+/// `μᵢ`); [`InducingPredictor::predict_with`] and [`AtTrainingStates::Posterior`] give a
+/// training state `f(xᵢ) + εᵢ` with the per-state offsets ([`InducingPosterior::offsets`]),
+/// the counterpart of the dense fit's `q(rᵢ)`.
 #[derive(Debug, Clone)]
 pub struct InducingPredictor {
     post: InducingPosterior,
@@ -1970,16 +1971,12 @@ mod tests {
         // The inconsistent state is the best under its own posterior, not under the smooth part.
         assert_eq!(top_two(&pm).0, 12, "posterior {pm:.2}");
         assert_ne!(top_two(&sm).0, 12, "smooth {sm:.2}");
-        // Off the training states (and with rows in another order) both readings agree; −0.0
-        // is the state 0.0.
+        // Off the training states (and with rows in another order) both readings agree.
         let off = Array2::from_shape_vec((3, 1), vec![0.01, x[[12, 0]], 2.0]).unwrap();
         let (om, ov) = pred.predict_with(off.view(), AtTrainingStates::Posterior).unwrap();
         let (qm, qv) = pred.predict(off.view()).unwrap();
         assert_eq!((om[0], ov[0], om[2], ov[2]), (qm[0], qv[0], qm[2], qv[2]));
         assert_eq!(om[1], pm[12]);
-        let mut signed = x.slice(ndarray::s![..1, ..]).to_owned();
-        signed.mapv_inplace(|v| if v == 0.0 { -0.0 } else { v });
-        assert_eq!(pred.predict_with(signed.view(), AtTrainingStates::Posterior).unwrap().0[0], pm[0]);
     }
 
     #[test]

@@ -21,6 +21,8 @@
 use std::collections::HashMap;
 
 use faer::Mat;
+#[cfg(test)]
+use ndarray::Array2;
 use ndarray::{Array1, ArrayView2};
 use serde::{Deserialize, Serialize};
 
@@ -171,5 +173,24 @@ impl PtrPredictor {
             });
         }
         Ok(moments)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ndarray::array;
+
+    #[test]
+    fn training_states_match_bit_for_bit_with_signed_zeros_alike() {
+        let train = array![[0.0, 1.0], [2.0, -0.5]];
+        let xs = array![[-0.0, 1.0], [2.0, -0.5], [2.0, -0.5000000000000001], [0.0, 1.0]];
+        let mut moments = (Array1::from(vec![9.0; 4]), Array1::from(vec![8.0; 4]));
+        override_training_states(xs.view(), train.view(), &mut moments, |i, m, v| (i as f64, m + v));
+        assert_eq!(moments.0.to_vec(), vec![0.0, 1.0, 9.0, 0.0]);
+        assert_eq!(moments.1.to_vec(), vec![17.0, 17.0, 8.0, 17.0]);
+        // No training states: nothing changes.
+        let empty = Array2::<f64>::zeros((0, 2));
+        override_training_states(xs.view(), empty.view(), &mut moments, |_, _, _| unreachable!());
     }
 }

@@ -542,7 +542,7 @@ fn repeated_comparisons_are_merged_without_changing_the_likelihood() {
 
 #[test]
 fn adaptive_quadrature_is_within_the_rules_tolerance_of_the_fixed_one() {
-    // Variances from 0.02 to 6: every class, and the configured rule beyond the last.
+    // Comparison variances from ≈ 0.02 to ≈ 4.4: every class, and the configured rule beyond the last.
     let problem = small_problem(40, 9);
     let fixed = PtrElbo::new(&problem, PtrPriors::default(), 13);
     let adaptive = PtrElbo::new(&problem, PtrPriors::default(), 13).with_adaptive_quadrature(true);
